@@ -1,0 +1,459 @@
+"""A PX4-like commander as a pure state machine: arming, modes, offboard and its failsafe.
+
+``Px4Emulator`` owns what a companion computer sees of PX4's commander and navigator and
+drives a :class:`~sitl_bridge.vehicle.QuadrotorModel` accordingly. It has no sockets and
+no clock: every method takes ``now_s``, the simulated time in seconds, so the real-time
+bridge and the tests run the very same logic. It never steps the vehicle; whoever owns
+the physics (``SimCore`` or a test loop) does.
+
+What is emulated, and how close it is to PX4, is written up in ``docs/sitl-autopilot.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from sitl_bridge import px4
+from sitl_bridge.px4 import FlightMode, LandedState, MavCmd, MavResult, MavState
+from sitl_bridge.vehicle import QuadrotorModel, wrap_pi
+
+logger = logging.getLogger(__name__)
+
+# PX4 parameters exposed over the MAVLink parameter protocol; the rest are INT32.
+_INT_PARAMS = {"COM_OBL_RC_ACT"}
+
+
+@dataclass
+class Px4Config:
+    """Emulated PX4 parameters; field names are PX4's parameter names (SI units)."""
+
+    MIS_TAKEOFF_ALT: float = 2.5  # m above home, used when NAV_TAKEOFF's param7 is NaN
+    COM_OF_LOSS_T: float = 1.0  # s without setpoints in OFFBOARD before the failsafe
+    # Offboard-loss action: 4 = Land; every other value holds position (0 "Position"
+    # falls back to Hold in PX4 when no RC is present, which is always the case here).
+    COM_OBL_RC_ACT: int = 0
+    COM_DISARM_LAND: float = 2.0  # s landed before auto-disarm; <= 0 disables
+    COM_DISARM_PRFLT: float = 10.0  # s armed without taking off before disarm; <= 0 off
+    MPC_LAND_SPEED: float = 0.7  # m/s descent in Land
+    # Emulator-only knobs (not PX4 parameters, hence lowercase).
+    offboard_warmup_s: float = 1.0  # stream needed before OFFBOARD is accepted
+    offboard_min_rate_hz: float = 2.0  # slower than this is not a stream
+    ekf_ready_s: float = 1.0  # sim time after boot until home and position are valid
+    takeoff_tolerance_m: float = 0.15
+
+
+@dataclass(frozen=True)
+class SetpointStats:
+    received: int
+    ignored: int
+    in_offboard: int
+    rate_hz: float  # setpoints received in OFFBOARD per second spent in OFFBOARD
+    gap_p99_s: float  # 99th percentile of gaps between setpoints received in OFFBOARD
+    gap_max_s: float
+
+
+def _nan_to(value: float, default: float) -> float:
+    return default if value is None or math.isnan(value) else float(value)
+
+
+class Px4Emulator:
+    """PX4 commander stand-in for one vehicle. Every method takes simulated ``now_s``."""
+
+    def __init__(
+        self,
+        vehicle: QuadrotorModel,
+        config: Px4Config | None = None,
+        boot_s: float = 0.0,
+        home_alt_amsl_m: float | None = None,
+    ) -> None:
+        self.vehicle = vehicle
+        # AMSL altitude of home, to read NAV_TAKEOFF's param7; None: param7 is ignored.
+        self.home_alt_amsl_m = home_alt_amsl_m
+        self.config = config or Px4Config()
+        self.boot_s = boot_s
+        self.armed = False
+        self.mode = FlightMode.HOLD  # PX4 without RC boots into Hold
+        self.crashed = False
+        self.sensors_healthy = True
+        self.home_ned: np.ndarray | None = None
+        self.offboard_loss_events = 0
+        self.first_offboard_s: float | None = None
+        self.unsupported_setpoints = 0
+        self._now = boot_s
+        self._takeoff_alt_m = self.config.MIS_TAKEOFF_ALT
+        self._setpoint: px4.PositionTarget | None = None
+        self._recent_sp = deque(maxlen=256)  # receive times, for stream checks
+        self._last_sp_s: float | None = None
+        self._sp_count = 0
+        self._off_sp_count = 0
+        self._off_gaps: list[float] = []
+        self._last_off_sp_s: float | None = None
+        self._offboard_entered_s: float | None = None
+        self._offboard_time_s = 0.0
+        self._armed_s: float | None = None
+        self._took_off = False
+        self._landed_since: float | None = None
+
+    # -- status -------------------------------------------------------------------------
+    @property
+    def ready(self) -> bool:
+        """Home set and sensors healthy: what PX4's preflight checks need here."""
+        return self.home_ned is not None and self.sensors_healthy and not self.crashed
+
+    @property
+    def landed_state(self) -> LandedState:
+        on_ground = self.vehicle.state.on_ground
+        if self.armed and self.mode is FlightMode.TAKEOFF:
+            return LandedState.TAKEOFF
+        if on_ground:
+            return LandedState.ON_GROUND
+        if self.mode is FlightMode.LAND:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    @property
+    def system_status(self) -> MavState:
+        if self.crashed:
+            return MavState.EMERGENCY
+        return MavState.ACTIVE if self.armed else MavState.STANDBY
+
+    @property
+    def custom_mode(self) -> int:
+        return self.mode.custom_mode
+
+    @property
+    def base_mode(self) -> int:
+        return px4.base_mode_for(self.mode, self.armed)
+
+    def offboard_time_s(self, now_s: float | None = None) -> float:
+        """Simulated seconds spent in OFFBOARD so far."""
+        total = self._offboard_time_s
+        if self._offboard_entered_s is not None:
+            total += (self._now if now_s is None else now_s) - self._offboard_entered_s
+        return total
+
+    def setpoint_stats(self, now_s: float | None = None) -> SetpointStats:
+        gaps = np.asarray(self._off_gaps, dtype=float)
+        t_off = self.offboard_time_s(now_s)
+        return SetpointStats(
+            received=self._sp_count,
+            ignored=self.unsupported_setpoints,
+            in_offboard=self._off_sp_count,
+            rate_hz=self._off_sp_count / t_off if t_off > 0.0 else 0.0,
+            gap_p99_s=float(np.percentile(gaps, 99)) if gaps.size else 0.0,
+            gap_max_s=float(gaps.max()) if gaps.size else 0.0,
+        )
+
+    # -- parameters ---------------------------------------------------------------------
+    def param_names(self) -> list[str]:
+        return [f.name for f in fields(self.config) if f.name.isupper()]
+
+    def get_param(self, name: str) -> float | int | None:
+        return getattr(self.config, name) if name in self.param_names() else None
+
+    def param_is_int(self, name: str) -> bool:
+        return name in _INT_PARAMS
+
+    def set_param(self, name: str, value: float) -> bool:
+        """Set a PX4 parameter; False for unknown names or non-finite values."""
+        if name not in self.param_names() or not math.isfinite(value):
+            return False
+        setattr(self.config, name, int(value) if name in _INT_PARAMS else float(value))
+        logger.info("param %s set to %s", name, getattr(self.config, name))
+        return True
+
+    # -- commands -----------------------------------------------------------------------
+    def handle_command(self, command: int, params: tuple[float, ...], now_s: float) -> int:
+        """Execute a COMMAND_LONG/COMMAND_INT; returns the MAV_RESULT for its ACK.
+
+        ``params`` holds param1..param7; MAVSDK sends the unused ones as NaN.
+        """
+        p = tuple(float(x) for x in params) + (math.nan,) * (7 - len(params))
+        self._now = now_s
+        try:
+            cmd = MavCmd(command)
+        except ValueError:
+            logger.info("command %d unsupported", command)
+            return MavResult.UNSUPPORTED
+        if cmd is MavCmd.COMPONENT_ARM_DISARM:
+            result = self._cmd_arm(p, now_s)
+        elif cmd is MavCmd.DO_SET_MODE:
+            result = self._cmd_set_mode(p, now_s)
+        elif cmd is MavCmd.NAV_TAKEOFF:
+            result = self._cmd_takeoff(p[6], now_s)
+        elif cmd is MavCmd.NAV_LAND:
+            result = self._cmd_land(now_s)
+        else:
+            result = MavResult.UNSUPPORTED
+        logger.info("command %s %s -> %s", cmd.name, p, MavResult(result).name)
+        return int(result)
+
+    def _cmd_arm(self, p: tuple[float, ...], now_s: float) -> MavResult:
+        if math.isnan(p[0]) or p[0] not in (0.0, 1.0):
+            return MavResult.DENIED
+        force = not math.isnan(p[1]) and int(p[1]) == px4.ARM_DISARM_FORCE_MAGIC
+        if p[0] == 1.0:
+            if self.armed:
+                return MavResult.ACCEPTED
+            if self.crashed:
+                return MavResult.DENIED
+            if not self.ready and not force:
+                return MavResult.TEMPORARILY_REJECTED
+            self._arm(now_s)
+            return MavResult.ACCEPTED
+        if not self.armed:
+            return MavResult.ACCEPTED
+        if not self.vehicle.state.on_ground and not force:
+            return MavResult.DENIED  # PX4 refuses to stop the motors in flight
+        self._disarm("commanded" + (" (forced)" if force else ""))
+        return MavResult.ACCEPTED
+
+    def _cmd_set_mode(self, p: tuple[float, ...], now_s: float) -> MavResult:
+        if math.isnan(p[0]) or not int(p[0]) & px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return MavResult.UNSUPPORTED  # only PX4 custom modes are understood
+        if math.isnan(p[1]):
+            return MavResult.DENIED
+        mode = FlightMode.from_main_sub(int(p[1]), int(_nan_to(p[2], 0.0)))
+        if mode is None:
+            return MavResult.UNSUPPORTED
+        if self.crashed:
+            return MavResult.DENIED
+        if mode is self.mode:
+            return MavResult.ACCEPTED
+        if mode is FlightMode.OFFBOARD:
+            if not self.ready or not self.setpoint_stream_ok(now_s):
+                return MavResult.TEMPORARILY_REJECTED
+            self._set_mode(FlightMode.OFFBOARD, now_s)
+            return MavResult.ACCEPTED
+        if mode in (FlightMode.HOLD, FlightMode.POSCTL):
+            if not self.ready:
+                return MavResult.TEMPORARILY_REJECTED
+            # POSCTL without sticks is a position hold, so it is flown as one.
+            self._set_mode(mode, now_s)
+            return MavResult.ACCEPTED
+        if mode is FlightMode.LAND:
+            return self._cmd_land(now_s)
+        if mode is FlightMode.TAKEOFF:
+            return self._cmd_takeoff(math.nan, now_s)
+        return MavResult.DENIED  # known to PX4, not emulated (needs RC, a mission, ...)
+
+    def _cmd_takeoff(self, altitude_amsl_m: float, now_s: float) -> MavResult:
+        if self.crashed or not self.armed:
+            return MavResult.DENIED
+        if not self.ready:
+            return MavResult.TEMPORARILY_REJECTED
+        alt = self.config.MIS_TAKEOFF_ALT
+        if not math.isnan(altitude_amsl_m) and self.home_alt_amsl_m is not None:
+            # PX4 reads NAV_TAKEOFF's param7 as AMSL; too low a target falls back.
+            rel = altitude_amsl_m - self.home_alt_amsl_m
+            alt = rel if rel >= 0.5 else alt
+        self._takeoff_alt_m = alt
+        self._set_mode(FlightMode.TAKEOFF, now_s)
+        return MavResult.ACCEPTED
+
+    def _cmd_land(self, now_s: float) -> MavResult:
+        if self.crashed or not self.armed:
+            return MavResult.DENIED
+        self._set_mode(FlightMode.LAND, now_s)
+        return MavResult.ACCEPTED
+
+    # -- setpoints ----------------------------------------------------------------------
+    def handle_setpoint(
+        self,
+        coordinate_frame: int,
+        type_mask: int,
+        x: float,
+        y: float,
+        z: float,
+        vx: float,
+        vy: float,
+        vz: float,
+        yaw: float,
+        yaw_rate: float,
+        now_s: float,
+    ) -> bool:
+        """A SET_POSITION_TARGET_LOCAL_NED; True if understood (and recorded).
+
+        Understood: position (+ optional yaw) in LOCAL_NED, velocity (+ optional yaw
+        rate) in LOCAL_NED or a body frame. Anything else is counted and ignored.
+        """
+        self._now = now_s
+        sp = px4.decode_position_target(
+            coordinate_frame, type_mask, (x, y, z), (vx, vy, vz), yaw, yaw_rate
+        )
+        if sp is None:
+            self.unsupported_setpoints += 1
+            logger.debug("setpoint frame %d mask 0x%04x ignored", coordinate_frame, type_mask)
+            return False
+        self._record_setpoint(now_s)
+        self._setpoint = sp
+        if self.mode is FlightMode.OFFBOARD and self.armed:
+            self._apply_setpoint()
+        return True
+
+    def _record_setpoint(self, now_s: float) -> None:
+        self._sp_count += 1
+        self._recent_sp.append(now_s)
+        self._last_sp_s = now_s
+        if self.mode is FlightMode.OFFBOARD:
+            self._off_sp_count += 1
+            if self._last_off_sp_s is not None:
+                self._off_gaps.append(now_s - self._last_off_sp_s)
+            self._last_off_sp_s = now_s
+
+    def setpoint_stream_ok(self, now_s: float) -> bool:
+        """True when setpoints have arrived faster than ``offboard_min_rate_hz`` for the
+        last ``offboard_warmup_s`` (PX4 wants a >2 Hz stream before OFFBOARD)."""
+        max_gap = 1.0 / self.config.offboard_min_rate_hz
+        if not self._recent_sp or now_s - self._recent_sp[-1] >= max_gap:
+            return False
+        later = self._recent_sp[-1]
+        for t in reversed(self._recent_sp):
+            if later - t >= max_gap:
+                return False  # a hole in the stream inside the warm-up window
+            if now_s - t >= self.config.offboard_warmup_s - 1e-9:
+                return True
+            later = t
+        return False
+
+    def _apply_setpoint(self) -> None:
+        sp, veh = self._setpoint, self.vehicle
+        if sp is None:
+            veh.hold()
+            return
+        if sp.kind == "position":
+            veh.set_position(*sp.values, sp.yaw)
+            return
+        yaw_rate = sp.yaw_rate
+        if sp.yaw is not None:
+            yaw_rate = veh.params.yaw_gain * wrap_pi(sp.yaw - veh.state.yaw_rad)
+        if sp.kind == "velocity_body":
+            veh.set_velocity_body(*sp.values, yaw_rate)
+            return
+        # A local-frame velocity is re-rotated into the body frame at every update,
+        # because the model only tracks body-frame velocities.
+        vn, ve, vd = sp.values
+        c, s = math.cos(veh.state.yaw_rad), math.sin(veh.state.yaw_rad)
+        veh.set_velocity_body(c * vn + s * ve, -s * vn + c * ve, vd, yaw_rate)
+
+    # -- the commander loop -------------------------------------------------------------
+    def update(self, now_s: float) -> None:
+        """Advance the state machine to ``now_s``: readiness, failsafe, auto modes."""
+        self._now = now_s
+        st = self.vehicle.state
+        if self.home_ned is None and now_s - self.boot_s >= self.config.ekf_ready_s:
+            self.home_ned = st.position_ned.copy()
+            logger.info("home set at %s (t=%.2f s)", self.home_ned, now_s)
+        if not self.armed:
+            return
+        if self.mode is FlightMode.OFFBOARD:
+            last = self._last_sp_s if self._last_sp_s is not None else -math.inf
+            if now_s - last >= self.config.COM_OF_LOSS_T:
+                self._offboard_lost(now_s)
+            elif self._setpoint is not None and self._setpoint.kind != "position":
+                self._apply_setpoint()  # keeps local-frame velocity and yaw targets fresh
+        if self.mode is FlightMode.TAKEOFF:
+            target_z = self._home_z() - self._takeoff_alt_m
+            if st.position_ned[2] <= target_z + self.config.takeoff_tolerance_m:
+                logger.info("takeoff complete at %.2f m", -st.position_ned[2])
+                self._set_mode(FlightMode.HOLD, now_s)  # PX4: Takeoff ends in Loiter
+        elif self.mode is FlightMode.LAND and not st.on_ground:
+            self.vehicle.set_velocity_body(0.0, 0.0, self.config.MPC_LAND_SPEED, 0.0)
+        self._auto_disarm(now_s)
+
+    def _auto_disarm(self, now_s: float) -> None:
+        st, cfg = self.vehicle.state, self.config
+        if not st.on_ground:
+            self._took_off = True
+            self._landed_since = None
+            return
+        if self.mode is FlightMode.TAKEOFF:
+            return
+        if self._landed_since is None:
+            self._landed_since = now_s
+        if self._took_off or self.mode is FlightMode.LAND:
+            if cfg.COM_DISARM_LAND > 0 and now_s - self._landed_since >= cfg.COM_DISARM_LAND:
+                self._disarm("landed")
+        elif (
+            cfg.COM_DISARM_PRFLT > 0
+            and self._armed_s is not None
+            and now_s - self._armed_s >= cfg.COM_DISARM_PRFLT
+        ):
+            self._disarm("no takeoff after arming")
+
+    def _offboard_lost(self, now_s: float) -> None:
+        self.offboard_loss_events += 1
+        action = FlightMode.LAND if self.config.COM_OBL_RC_ACT == 4 else FlightMode.HOLD
+        logger.warning(
+            "offboard lost: no setpoint for %.2f s, switching to %s",
+            now_s - (self._last_sp_s or 0.0),
+            action.name,
+        )
+        self._set_mode(action, now_s)
+
+    def report_collision(self, now_s: float) -> None:
+        """The simulator saw a collision: the vehicle is wrecked and stays disarmed."""
+        self._now = now_s
+        if self.crashed:
+            return
+        self.crashed = True
+        self.vehicle.state.velocity_ned[:] = 0.0
+        logger.warning("collision at t=%.2f s: disarming, arming refused from now on", now_s)
+        if self.armed:
+            self._disarm("crashed")
+        self.vehicle.idle()
+
+    # -- transitions --------------------------------------------------------------------
+    def _home_z(self) -> float:
+        return float(self.home_ned[2]) if self.home_ned is not None else 0.0
+
+    def _set_mode(self, mode: FlightMode, now_s: float) -> None:
+        if mode is self.mode:
+            return
+        if self.mode is FlightMode.OFFBOARD and self._offboard_entered_s is not None:
+            self._offboard_time_s += now_s - self._offboard_entered_s
+            self._offboard_entered_s = None
+        logger.info("mode %s -> %s", self.mode.name, mode.name)
+        self.mode = mode
+        if mode is FlightMode.OFFBOARD:
+            self._offboard_entered_s = now_s
+            self._last_off_sp_s = None
+            if self.first_offboard_s is None:
+                self.first_offboard_s = now_s
+        self._engage_mode()
+
+    def _engage_mode(self) -> None:
+        """Give the vehicle the target that the current mode flies."""
+        veh, st = self.vehicle, self.vehicle.state
+        if not self.armed:
+            veh.idle()
+        elif self.mode is FlightMode.OFFBOARD:
+            self._apply_setpoint()
+        elif self.mode is FlightMode.TAKEOFF:
+            n, e, _ = st.position_ned
+            veh.set_position(n, e, self._home_z() - self._takeoff_alt_m, st.yaw_rad)
+        elif self.mode is FlightMode.LAND:
+            veh.set_velocity_body(0.0, 0.0, self.config.MPC_LAND_SPEED, 0.0)
+        elif st.on_ground:
+            veh.idle()  # Hold on the ground: motors at idle, nothing to fly
+        else:
+            veh.hold()
+
+    def _arm(self, now_s: float) -> None:
+        self.armed = True
+        self._armed_s = now_s
+        self._took_off = not self.vehicle.state.on_ground
+        self._landed_since = None
+        logger.info("armed at t=%.2f s in %s", now_s, self.mode.name)
+        self._engage_mode()
+
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        self._armed_s = None
+        logger.info("disarmed (%s) at t=%.2f s", why, self._now)
+        self.vehicle.idle()
