@@ -1,0 +1,33 @@
+# Fresh machine: `make demo` flies the full stack in SITL; `make test` runs lint and tests.
+PYTHON ?= python3.11
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.codrone-installed
+DEMO_ARGS ?=
+
+.PHONY: demo test lint bench install clean
+
+install: $(STAMP)
+
+# torch goes in first and pinned: with it present, nothing else can pull a CUDA build.
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/codrone demo --out out/demo $(DEMO_ARGS)
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+test: $(STAMP) lint
+	$(BIN)/python -m pytest -q -p no:cacheprovider
+
+bench: $(STAMP)
+	$(BIN)/codrone bench sim
+
+clean:
+	rm -rf out .pytest_cache .ruff_cache

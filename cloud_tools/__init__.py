@@ -1,0 +1,1 @@
+"""Cloud VLM tools: flight-primitive schemas, prompt builder, VLM client, safety governor."""

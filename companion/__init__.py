@@ -1,0 +1,1 @@
+"""The onboard companion application: camera, navigation policy, flight control through MAVSDK."""

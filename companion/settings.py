@@ -1,0 +1,160 @@
+"""The companion's settings: one typed object, layered like mavlink-router's configuration.
+
+Layers, later ones win: built-in defaults → a TOML file → ``<file>.d/*.toml`` in name order
+→ ``CODRONE_<NAME>`` environment variables → command-line options. Every value has a unit
+in its name or its comment. Unknown keys and values of the wrong type are errors that name
+the key and the layer they came from: a typo in a config file must not fly silently.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+ENV_PREFIX = "CODRONE_"
+
+
+class SettingsError(ValueError):
+    """A configuration value that cannot be used; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class CompanionSettings:
+    # Autopilot link (MAVSDK connection URL) and timeouts, seconds.
+    connection_url: str = "udpin://0.0.0.0:14540"
+    component_id: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+    connect_timeout_s: float = 15.0
+    health_timeout_s: float = 20.0
+    command_timeout_s: float = 5.0
+    # Camera: "sitl://HOST:PORT" for the bridge feed, or anything OpenCV opens
+    # ("/dev/video0", "rtsp://…", a GStreamer pipeline ending in appsink).
+    camera_url: str = "sitl://127.0.0.1:5600"
+    frame_max_age_s: float = 0.5  # older frames are not used for a decision
+    # Navigation.
+    policy: str = "sim-simple"
+    decision_hz: float = 10.0
+    setpoint_hz: float = 30.0  # MAVSDK also re-sends at 20 Hz; this keeps ours fresh
+    cruise_altitude_m: float = 2.0
+    v_max_m_s: float = 2.0
+    alpha: float = 0.5
+    beta: float = 0.5
+    yaw_rate_gain: float = 1.0  # 1/s, yaw rate per radian of steering angle
+    max_yaw_rate_deg_s: float = 60.0
+    # Staleness guard: no fresh decision for this long → zero velocity, then Hold.
+    stale_zero_s: float = 0.3
+    stale_hold_s: float = 2.0
+    # Operator gate: False on a real vehicle (wait for arm + offboard from GCS/RC or SIGUSR1).
+    autostart: bool = False
+    flight_duration_s: float = 0.0  # 0: fly until stopped
+    decision_log: str = ""  # JSON-lines path; empty: no log
+
+    def __post_init__(self) -> None:
+        positive = (
+            "connect_timeout_s", "health_timeout_s", "command_timeout_s", "frame_max_age_s",
+            "decision_hz", "setpoint_hz", "cruise_altitude_m", "v_max_m_s", "yaw_rate_gain",
+            "max_yaw_rate_deg_s", "stale_zero_s", "stale_hold_s",
+        )  # fmt: skip
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise SettingsError(f"{name} must be a positive number, got {value!r}")
+        if self.setpoint_hz < 20.0:
+            raise SettingsError(f"setpoint_hz must be >= 20 (PX4 offboard), got {self.setpoint_hz}")
+        if not self.stale_zero_s < self.stale_hold_s:
+            raise SettingsError("stale_zero_s must be shorter than stale_hold_s")
+        for name in ("alpha", "beta"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise SettingsError(f"{name} must be in [0, 1), got {getattr(self, name)}")
+        if not 1 <= self.component_id <= 255:
+            raise SettingsError(f"component_id must be 1..255, got {self.component_id}")
+        if self.flight_duration_s < 0:
+            raise SettingsError("flight_duration_s must be >= 0")
+
+
+_FIELDS = {f.name: f for f in fields(CompanionSettings)}
+
+
+def _coerce(name: str, value: Any, source: str) -> Any:
+    kind = _FIELDS[name].type
+    try:
+        if kind == "bool":
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, str) and value.lower() in ("1", "true", "yes", "on"):
+                return True
+            if isinstance(value, str) and value.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(value)
+        if kind == "int":
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise ValueError(value)
+            return int(value)
+        if kind == "float":
+            if isinstance(value, bool):
+                raise ValueError(value)
+            return float(value)
+        if not isinstance(value, str):
+            raise ValueError(value)
+        return value
+    except (TypeError, ValueError):
+        raise SettingsError(f"{source}: {name} expects {kind}, got {value!r}") from None
+
+
+def _apply(values: dict[str, Any], layer: Mapping[str, Any], source: str) -> None:
+    for key, value in layer.items():
+        name = key.replace("-", "_")
+        if name not in _FIELDS:
+            raise SettingsError(f"{source}: unknown setting {key!r}")
+        values[name] = _coerce(name, value, source)
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise SettingsError(f"cannot read config file {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SettingsError(f"{path}: not valid TOML: {exc}") from None
+    # Accept either a flat file or one with a [companion] table.
+    section = data.get("companion", data)
+    if not isinstance(section, dict):
+        raise SettingsError(f"{path}: [companion] must be a table")
+    return section
+
+
+def load_settings(
+    config_path: str | Path | None = None,
+    environ: Mapping[str, str] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> CompanionSettings:
+    """Build the settings from every layer. Raises SettingsError naming the bad value."""
+    values: dict[str, Any] = {}
+    if config_path:
+        path = Path(config_path)
+        _apply(values, _read_toml(path), str(path))
+        dropins = path.with_name(path.name + ".d")
+        if dropins.is_dir():
+            for extra in sorted(dropins.glob("*.toml")):
+                _apply(values, _read_toml(extra), str(extra))
+    environ = os.environ if environ is None else environ
+    env_layer = {
+        key[len(ENV_PREFIX) :].lower(): value
+        for key, value in environ.items()
+        if key.startswith(ENV_PREFIX) and key[len(ENV_PREFIX) :].lower() in _FIELDS
+    }
+    _apply(values, env_layer, "environment")
+    if overrides:
+        _apply(values, {k: v for k, v in overrides.items() if v is not None}, "command line")
+    try:
+        return dataclasses.replace(CompanionSettings(), **values)
+    except SettingsError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise SettingsError(str(exc)) from None

@@ -1,0 +1,197 @@
+"""The companion's link to the autopilot, through MAVSDK 4.x.
+
+Every wait on the vehicle has a timeout (MAVSDK's own calls and its telemetry
+subscriptions can wait forever) and every failure becomes a ``VehicleLinkError`` whose
+message says which step failed. Telemetry the app needs (armed, flight mode, landed state,
+position) is kept fresh by background subscriptions, so reading it never blocks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityBodyYawspeed
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.telemetry import FlightMode, LandedState
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+
+class VehicleLinkError(RuntimeError):
+    """A step of the vehicle link failed or timed out."""
+
+
+@dataclass
+class Telemetry:
+    """Latest values; ``None`` until the autopilot has sent them."""
+
+    armed: bool | None = None
+    flight_mode: FlightMode | None = None
+    landed_state: LandedState | None = None
+    relative_altitude_m: float | None = None
+    position_ned: tuple[float, float, float] | None = None
+    yaw_deg: float | None = None
+    updated_at: float = 0.0  # time.monotonic() of the last update
+
+    @property
+    def in_air(self) -> bool:
+        return self.landed_state in (LandedState.IN_AIR, LandedState.LANDING)
+
+
+class VehicleLink:
+    """Connect, check health, arm, take off, fly offboard, land — all bounded in time."""
+
+    def __init__(self, connection_url: str, component_id: int, command_timeout_s: float) -> None:
+        self.connection_url = connection_url
+        self.component_id = component_id
+        self.command_timeout_s = command_timeout_s
+        self.telemetry = Telemetry()
+        self._mavsdk: Mavsdk | None = None
+        self._system = None
+        self._action: ActionAsync | None = None
+        self._offboard: OffboardAsync | None = None
+        self._telemetry: TelemetryAsync | None = None
+        self._tasks: list[asyncio.Task[None]] = []
+
+    async def _bounded(self, what: str, call: Awaitable[T], timeout_s: float | None = None) -> T:
+        try:
+            return await asyncio.wait_for(call, timeout=timeout_s or self.command_timeout_s)
+        except TimeoutError:
+            raise VehicleLinkError(
+                f"{what}: no answer within {timeout_s or self.command_timeout_s:.1f} s"
+            ) from None
+        except VehicleLinkError:
+            raise
+        except Exception as exc:  # MAVSDK raises its own error types per plugin
+            raise VehicleLinkError(f"{what} failed: {exc}") from exc
+
+    # -- connection -------------------------------------------------------------------
+    async def connect(self, timeout_s: float) -> None:
+        config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        config.component_id = self.component_id
+        self._mavsdk = Mavsdk(config)
+        await self._bounded(
+            "add connection " + self.connection_url,
+            self._mavsdk.add_any_connection(self.connection_url),
+        )
+        system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+        if system is None:
+            raise VehicleLinkError(
+                f"no autopilot heartbeat on {self.connection_url} within {timeout_s:.0f} s"
+            )
+        self._system = system
+        self._action = ActionAsync(system)
+        self._offboard = OffboardAsync(system)
+        self._telemetry = TelemetryAsync(system)
+        self._watch(self._telemetry.subscribe_armed(), self._on_armed)
+        self._watch(self._telemetry.subscribe_flight_mode(), self._on_mode)
+        self._watch(self._telemetry.subscribe_landed_state(), self._on_landed)
+        self._watch(self._telemetry.subscribe_position(), self._on_position)
+        self._watch(self._telemetry.subscribe_position_velocity_ned(), self._on_local)
+        log.info("connected to autopilot on %s", self.connection_url)
+
+    def _watch(self, stream: AsyncIterator[Any], handler: Callable[[Any], None]) -> None:
+        async def pump() -> None:
+            async for item in stream:
+                handler(item)
+                self.telemetry.updated_at = time.monotonic()
+
+        self._tasks.append(asyncio.create_task(pump(), name=f"telemetry-{handler.__name__}"))
+
+    def _on_armed(self, armed: bool) -> None:
+        self.telemetry.armed = bool(armed)
+
+    def _on_mode(self, mode: FlightMode) -> None:
+        if mode != self.telemetry.flight_mode:
+            log.info("flight mode %s", getattr(mode, "name", mode))
+        self.telemetry.flight_mode = mode
+
+    def _on_landed(self, state: LandedState) -> None:
+        self.telemetry.landed_state = state
+
+    def _on_position(self, position: Any) -> None:
+        self.telemetry.relative_altitude_m = float(position.relative_altitude_m)
+
+    def _on_local(self, pv: Any) -> None:
+        pos = pv.position
+        self.telemetry.position_ned = (pos.north_m, pos.east_m, pos.down_m)
+
+    async def wait_until(
+        self, what: str, predicate: Callable[[Telemetry], bool], timeout_s: float
+    ) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not predicate(self.telemetry):
+            if time.monotonic() > deadline:
+                raise VehicleLinkError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+            await asyncio.sleep(0.05)
+
+    async def wait_healthy(self, timeout_s: float) -> None:
+        """Wait until the autopilot reports it can be armed with a global position."""
+        assert self._telemetry is not None
+        deadline = time.monotonic() + timeout_s
+        while True:
+            health = await self._bounded("read health", self._telemetry.health())
+            if health.is_armable and health.is_global_position_ok and health.is_home_position_ok:
+                return
+            if time.monotonic() > deadline:
+                raise VehicleLinkError(
+                    f"autopilot not healthy after {timeout_s:.0f} s: armable="
+                    f"{health.is_armable} global_position={health.is_global_position_ok} "
+                    f"home={health.is_home_position_ok}"
+                )
+            await asyncio.sleep(0.25)
+
+    # -- actions ----------------------------------------------------------------------
+    async def arm(self) -> None:
+        await self._bounded("arm", self._action.arm())
+
+    async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
+        await self._bounded("set takeoff altitude", self._action.set_takeoff_altitude(altitude_m))
+        await self._bounded("takeoff", self._action.takeoff())
+        await self.wait_until(
+            f"altitude {altitude_m:.1f} m",
+            lambda t: (t.relative_altitude_m or 0.0) >= 0.9 * altitude_m,
+            timeout_s,
+        )
+
+    async def set_velocity_body(self, forward_m_s: float, yaw_rate_rad_s: float) -> None:
+        setpoint = VelocityBodyYawspeed(forward_m_s, 0.0, 0.0, math.degrees(yaw_rate_rad_s))
+        await self._bounded("send setpoint", self._offboard.set_velocity_body(setpoint), 1.0)
+
+    async def start_offboard(self) -> None:
+        await self._bounded("start offboard", self._offboard.start())
+
+    async def stop_offboard(self) -> None:
+        """Leave offboard: PX4 goes to Hold."""
+        await self._bounded("stop offboard", self._offboard.stop())
+
+    async def hold(self) -> None:
+        await self._bounded("hold", self._action.hold())
+
+    async def land(self) -> None:
+        await self._bounded("land", self._action.land())
+
+    async def disarm(self) -> None:
+        await self._bounded("disarm", self._action.disarm())
+
+    async def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        self._tasks.clear()
+        if self._mavsdk is not None:
+            with contextlib.suppress(Exception):
+                self._mavsdk.destroy()
+            self._mavsdk = None
