@@ -1,0 +1,152 @@
+"""Test harness: a real SITL bridge process and an in-process companion, on loopback.
+
+The bridge runs as its own process (``codrone sitl``), as it does in the demo, so its
+real-time loop never competes with the companion for the GIL. The companion runs in the
+test's event loop, so a test can swap its policy and watch its internals.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from companion.app import CompanionApp
+from companion.camera import CameraFrame
+from companion.policy import NavDecision
+from companion.settings import load_settings
+
+
+def free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class BridgeProcess:
+    proc: subprocess.Popen
+    mavlink_port: int
+    camera_port: int
+    result_path: Path
+    log_path: Path
+
+    def result(self, timeout_s: float = 20.0) -> dict:
+        """Stop the bridge (SIGINT) and read its result JSON."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise AssertionError(
+                f"bridge ignored SIGINT; log:\n{self.log_path.read_text()}"
+            ) from None
+        assert self.result_path.exists(), f"no result; log:\n{self.log_path.read_text()}"
+        return json.loads(self.result_path.read_text())
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def start_bridge(tmp_path: Path, world: str, *extra: str) -> BridgeProcess:
+    mav_port = free_port(socket.SOCK_DGRAM)
+    cam_port = free_port(socket.SOCK_STREAM)
+    result = tmp_path / "bridge.json"
+    log_path = tmp_path / "bridge.log"
+    cmd = [sys.executable, "-m", "codrone.cli", "sitl", "--world", world,
+           "--mavlink-port", str(mav_port), "--camera-port", str(cam_port),
+           "--result", str(result), *extra]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=log_path.open("w"), stderr=subprocess.STDOUT)
+    return BridgeProcess(proc, mav_port, cam_port, result, log_path)
+
+
+def companion_for(
+    bridge: BridgeProcess, tmp_path: Path, policy: ScriptedPolicy | None = None, **overrides
+) -> CompanionApp:
+    settings = load_settings(
+        environ={},
+        overrides={
+            "connection_url": f"udpin://0.0.0.0:{bridge.mavlink_port}",
+            "camera_url": f"sitl://127.0.0.1:{bridge.camera_port}",
+            "autostart": True,
+            "decision_log": str(tmp_path / "decisions.jsonl"),
+            **overrides,
+        },
+    )
+    return CompanionApp(settings, policy=policy)
+
+
+class ScriptedPolicy:
+    """Test double: a fixed (s, p), that can be told to hang like a stuck network."""
+
+    name = "scripted-test-policy"
+
+    def __init__(self, s: float = 0.0, p: float = 0.0) -> None:
+        self.decision = NavDecision(s, p)
+        self.calls = 0
+        self.release = threading.Event()
+        self.release.set()
+
+    def stall(self) -> None:
+        self.release.clear()
+
+    def resume(self) -> None:
+        self.release.set()
+
+    def decide(self, frame: CameraFrame) -> NavDecision:
+        self.release.wait(timeout=30.0)
+        self.calls += 1
+        return self.decision
+
+
+@dataclass
+class SentLog:
+    """Every setpoint the companion hands to MAVSDK: (monotonic s, forward m/s)."""
+
+    sent: list[tuple[float, float]] = field(default_factory=list)
+
+
+def record_setpoints(app: CompanionApp) -> SentLog:
+    log = SentLog()
+    original = app.link.set_velocity_body
+
+    async def recording(forward_m_s: float, yaw_rate_rad_s: float) -> None:
+        await original(forward_m_s, yaw_rate_rad_s)
+        log.sent.append((time.monotonic(), forward_m_s))
+
+    app.link.set_velocity_body = recording  # type: ignore[method-assign]
+    return log
+
+
+async def wait_for(predicate, timeout_s: float, what: str, interval_s: float = 0.05) -> float:
+    """Poll until predicate() is true; returns the monotonic time it became true."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        await asyncio.sleep(interval_s)
+    return time.monotonic()
+
+
+@contextlib.asynccontextmanager
+async def running(app: CompanionApp):
+    """Run the companion for the body of the block, then stop it (lands) and check exit 0."""
+    task = asyncio.create_task(app.run())
+    try:
+        yield task
+    finally:
+        app.stop_requested.set()
+        code = await asyncio.wait_for(task, timeout=60.0)
+        assert code == 0
