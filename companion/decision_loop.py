@@ -1,9 +1,10 @@
 """The decision loop: newest frame → policy → low-pass filter → setpoint streamer.
 
-Runs at ``decision_hz``. The policy runs in its own worker thread; if a call is still busy
-when the next tick comes, that tick is skipped rather than queued, so a slow or hung
-policy shows up as stale decisions (which the staleness guard handles) and as a missing
-watchdog pet, never as a backlog.
+Runs at ``decision_hz``. The policy runs in its own worker thread, so the event loop (and
+with it the setpoint stream) keeps going while the network computes. The loop waits for
+each call before the next tick: a slow policy lowers the decision rate instead of building
+a backlog, and a hung one stops the decisions (the staleness guard takes over) and the
+watchdog pets (systemd restarts the service).
 """
 
 from __future__ import annotations
@@ -28,7 +29,6 @@ log = logging.getLogger(__name__)
 @dataclass
 class LoopStats:
     decisions: int = 0
-    skipped_busy: int = 0
     stale_frames: int = 0
     policy_errors: int = 0
 
@@ -55,9 +55,7 @@ class DecisionLoop:
         self.stats = LoopStats()
         self._state = ControlState()
         self._executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy")
-        self._busy: asyncio.Future[NavDecision] | None = None
         self._last_seq: int | None = None
-        self._last_completion = time.monotonic()
         self._pending_logs: set[asyncio.Task[None]] = set()
 
     def start_navigation(self) -> None:
@@ -68,19 +66,13 @@ class DecisionLoop:
         self.navigating = False
         self.streamer.hold_off()
 
-    @property
-    def healthy(self) -> bool:
-        """No policy call stuck for longer than a few decision periods."""
-        return self._busy is None or time.monotonic() - self._last_completion < 1.0
-
     async def run(self) -> None:
         loop = asyncio.get_running_loop()
         next_at = time.monotonic()
         try:
             while True:
                 await self._tick(loop)
-                if self.healthy:
-                    self.notifier.watchdog()
+                self.notifier.watchdog()  # only reached when the tick completed
                 next_at += self.period_s
                 delay = next_at - time.monotonic()
                 if delay < -self.period_s:  # fell behind: re-anchor instead of bursting
@@ -90,11 +82,6 @@ class DecisionLoop:
             self._executor.shutdown(wait=False, cancel_futures=True)
 
     async def _tick(self, loop: asyncio.AbstractEventLoop) -> None:
-        if self._busy is not None:
-            if not self._busy.done():
-                self.stats.skipped_busy += 1
-                return
-            self._busy = None
         frame = self.camera.latest()
         if frame is None or frame.seq == self._last_seq:
             return
@@ -102,16 +89,14 @@ class DecisionLoop:
             self.stats.stale_frames += 1
             return
         self._last_seq = frame.seq
-        self._busy = loop.run_in_executor(self._executor, self.policy.decide, frame)
         try:
-            decision = await self._busy
+            decision: NavDecision = await loop.run_in_executor(
+                self._executor, self.policy.decide, frame
+            )
         except Exception as exc:
             self.stats.policy_errors += 1
             log.warning("policy %s failed on frame %d: %s", self.policy.name, frame.seq, exc)
             return
-        finally:
-            self._busy = None
-            self._last_completion = time.monotonic()
         if not self.navigating:
             return
         try:
