@@ -1,0 +1,346 @@
+"""The real-time SITL bridge: SimCore + PX4 emulator + MAVLink endpoint + camera feed.
+
+``run_bridge`` paces the simulation against the wall clock times a speed factor. Each
+physics tick it drains MAVLink input, advances the commander, steps the world, reports
+collisions, sends due telemetry and publishes the new camera frame. Deadlines are
+computed from the start (tick k is due at ``k * dt / speed``), so sleeping never
+accumulates drift; when the host falls behind it catches up a bounded number of ticks and
+then re-bases the clock instead of spiralling. After the episode ends it keeps serving
+MAVLink for a short grace so the companion can land and disarm, then writes the result.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sitl_bridge.autopilot import Px4Config, Px4Emulator
+from sitl_bridge.camera import CameraConfig
+from sitl_bridge.camera_feed import FrameFeedServer
+from sitl_bridge.mavlink_endpoint import EndpointConfig, MavlinkEndpoint
+from sitl_bridge.sim import SimConfig, SimCore
+from sitl_bridge.world import WorldSpec, generate_world, straight_world, wall_world
+
+logger = logging.getLogger(__name__)
+
+_MAX_CATCHUP_TICKS = 20  # ticks run back to back before the clock is re-based
+
+
+@dataclass
+class BridgeConfig:
+    """Everything ``run_bridge`` needs. Times in seconds; ``speed`` is sim s per wall s."""
+
+    seed: int = 0
+    difficulty: str = "medium"
+    world: str | None = None  # None: generate from seed; "straight" / "wall"; or a JSON file
+    speed: float = 1.0
+    mavlink_host: str = "127.0.0.1"
+    mavlink_port: int = 14540
+    mavlink_bind_port: int = 0
+    camera_host: str = "127.0.0.1"
+    camera_port: int = 5600
+    time_limit_s: float | None = None  # sim s of flight, counted from the first OFFBOARD
+    result_path: str | None = None
+    grace_s: float = 3.0  # wall s of MAVLink service after the episode ends
+    status_period_s: float = 5.0  # wall s between status log lines
+    physics_hz: float = 100.0
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    deviation_margin_m: float = 3.0
+    px4: Px4Config = field(default_factory=Px4Config)
+    home_lat_deg: float = 47.397742
+    home_lon_deg: float = 8.545594
+    home_alt_m: float = 488.0
+
+    def __post_init__(self) -> None:
+        if not self.speed > 0.0:
+            raise ValueError(f"speed must be positive, got {self.speed}")
+        if self.time_limit_s is not None and not self.time_limit_s > 0.0:
+            raise ValueError(f"time_limit_s must be positive or None, got {self.time_limit_s}")
+
+
+def load_world(config: BridgeConfig) -> WorldSpec:
+    """The world a config names: a test world, a JSON file, or a generated one."""
+    if config.world is None:
+        return generate_world(config.seed, config.difficulty)
+    if config.world == "straight":
+        return straight_world()
+    if config.world == "wall":
+        return wall_world()
+    return WorldSpec.from_json(Path(config.world).read_text(encoding="utf-8"))
+
+
+def write_json_atomic(path: str | os.PathLike, data: dict[str, Any]) -> None:
+    """Write JSON so readers see the old file or the whole new one, never half of it."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, target)
+
+
+class _Episode:
+    """Flight metrics gathered tick by tick until the episode ends."""
+
+    def __init__(self) -> None:
+        self.collisions = 0
+        self.max_lateral_m = 0.0
+        self.end_t_s: float | None = None
+        self._was_colliding = False
+
+    def observe(self, truth: Any) -> None:
+        if self.end_t_s is not None:
+            return
+        if truth.collision and not self._was_colliding:
+            self.collisions += 1
+        self._was_colliding = truth.collision
+        self.max_lateral_m = max(self.max_lateral_m, abs(truth.lateral_offset_m))
+
+
+def run_bridge(
+    config: BridgeConfig,
+    stop_event: threading.Event | None = None,
+    on_ready: Callable[[dict[str, int]], None] | None = None,
+) -> dict[str, Any]:
+    """Run one episode in real time (× ``config.speed``); returns the result dict.
+
+    Ends on collision, deviation, the flight time limit, SIGINT/SIGTERM (when run in the
+    main thread) or ``stop_event``. ``on_ready`` gets the bound ports once serving.
+    """
+    stop = stop_event or threading.Event()
+    hard_stop = threading.Event()  # a second signal: skip the grace
+    world = load_world(config)
+    sim = SimCore(
+        world,
+        SimConfig(config.physics_hz, config.camera, config.deviation_margin_m, None),
+    )
+    emulator = Px4Emulator(sim.vehicle, config.px4, sim.t_s, config.home_alt_m)
+    endpoint = MavlinkEndpoint(
+        emulator,
+        EndpointConfig(
+            host=config.mavlink_host,
+            port=config.mavlink_port,
+            bind_port=config.mavlink_bind_port,
+            home_lat_deg=config.home_lat_deg,
+            home_lon_deg=config.home_lon_deg,
+            home_alt_m=config.home_alt_m,
+        ),
+    )
+    feed: FrameFeedServer | None = None
+    restore = _install_signal_handlers(stop, hard_stop)
+    try:
+        feed = FrameFeedServer(config.camera_host, config.camera_port)
+        ports = {"mavlink_local_port": endpoint.local_port, "camera_port": feed.port}
+        logger.info(
+            "bridge up: world seed=%d %s, speed x%.2f, MAVLink -> %s:%d, camera tcp %d",
+            world.seed, world.difficulty, config.speed, config.mavlink_host,
+            config.mavlink_port, feed.port,
+        )  # fmt: skip
+        if on_ready is not None:
+            on_ready(ports)
+        episode, behind = _loop(config, sim, emulator, endpoint, feed, stop, hard_stop)
+        result = _result(config, world, sim, emulator, endpoint, feed, episode, behind)
+    finally:
+        restore()
+        if feed is not None:
+            feed.close()
+        endpoint.close()
+        sim.close()
+    if config.result_path:
+        write_json_atomic(config.result_path, result)
+        logger.info("result written to %s", config.result_path)
+    return result
+
+
+def _loop(
+    config: BridgeConfig,
+    sim: SimCore,
+    emulator: Px4Emulator,
+    endpoint: MavlinkEndpoint,
+    feed: FrameFeedServer,
+    stop: threading.Event,
+    hard_stop: threading.Event,
+) -> tuple[_Episode, int]:
+    episode = _Episode()
+    wall_per_tick = sim.dt_s / config.speed
+    wall0 = time.monotonic()
+    ticks = 0
+    behind = 0
+    grace_until: float | None = None
+    next_status = wall0 + config.status_period_s
+    while True:
+        now = time.monotonic()
+        if grace_until is not None and (now >= grace_until or hard_stop.is_set()):
+            return episode, behind
+        due = int((now - wall0) / wall_per_tick)
+        if due - ticks > _MAX_CATCHUP_TICKS:
+            behind += 1
+            lag_ms = 1e3 * (due - ticks) * wall_per_tick
+            logger.warning("%.0f ms behind real time: dropping the backlog", lag_ms)
+            wall0 = now - ticks * wall_per_tick
+            due = ticks + 1
+        while ticks < due:
+            _tick(config, sim, emulator, endpoint, feed, episode)
+            ticks += 1
+        if grace_until is None and (sim.done or stop.is_set()):
+            sim.end_episode("stopped")  # no-op when the sim already ended it
+            episode.end_t_s = sim.t_s
+            logger.info("episode ended: %s at t=%.2f s", sim.end_reason, sim.t_s)
+            grace_until = time.monotonic() + config.grace_s
+        if now >= next_status:
+            next_status += config.status_period_s
+            _log_status(sim, emulator, endpoint)
+        sleep = wall0 + (ticks + 1) * wall_per_tick - time.monotonic()
+        if sleep > 0:
+            time.sleep(sleep)
+
+
+def _tick(
+    config: BridgeConfig,
+    sim: SimCore,
+    emulator: Px4Emulator,
+    endpoint: MavlinkEndpoint,
+    feed: FrameFeedServer,
+    episode: _Episode,
+) -> None:
+    endpoint.poll(sim.t_s)
+    emulator.update(sim.t_s)
+    step = sim.step()
+    truth = step.truth
+    if truth.collision:
+        emulator.report_collision(sim.t_s)
+    episode.observe(truth)
+    limit = config.time_limit_s
+    first = emulator.first_offboard_s
+    if limit is not None and first is not None and sim.t_s - first >= limit - 1e-9:
+        sim.end_episode("time_limit")
+    endpoint.send_due(sim.t_s)
+    if step.frame is not None:
+        feed.publish(step.frame, time.time())
+
+
+def _log_status(sim: SimCore, emulator: Px4Emulator, endpoint: MavlinkEndpoint) -> None:
+    truth, st = sim.last_truth, emulator.setpoint_stats(sim.t_s)
+    logger.info(
+        "t=%.1f s mode=%s armed=%s alt=%.1f m dist=%.1f m lat=%+.2f m sp=%.1f Hz "
+        "losses=%d rx=%d bad=%d",
+        sim.t_s, emulator.mode.name, emulator.armed, -truth.position_ned[2],
+        truth.distance_m, truth.lateral_offset_m, st.rate_hz,
+        emulator.offboard_loss_events, endpoint.stats["rx_messages"],
+        endpoint.stats["malformed"] + endpoint.stats["crc_errors"],
+    )  # fmt: skip
+
+
+def _result(
+    config: BridgeConfig,
+    world: WorldSpec,
+    sim: SimCore,
+    emulator: Px4Emulator,
+    endpoint: MavlinkEndpoint,
+    feed: FrameFeedServer,
+    episode: _Episode,
+    behind: int,
+) -> dict[str, Any]:
+    end_t = episode.end_t_s if episode.end_t_s is not None else sim.t_s
+    first = emulator.first_offboard_s
+    sp = emulator.setpoint_stats(end_t)
+    truth = sim.last_truth
+    counters = ("malformed", "crc_errors", "unknown_msgid", "foreign_target", "commands")
+    return {
+        "world_seed": world.seed,
+        "difficulty": world.difficulty,
+        "world": config.world or "generated",
+        "end_reason": sim.end_reason,
+        "flight_duration_s": max(0.0, end_t - first) if first is not None else 0.0,
+        "sim_time_s": end_t,
+        "distance_m": truth.distance_m,
+        "max_lateral_offset_m": episode.max_lateral_m,
+        "setpoint_rate_hz": sp.rate_hz,
+        "setpoint_gap_p99_s": sp.gap_p99_s,
+        "setpoint_gap_max_s": sp.gap_max_s,
+        "setpoints_in_offboard": sp.in_offboard,
+        "setpoints_ignored": sp.ignored,
+        "offboard_loss_events": emulator.offboard_loss_events,
+        "collisions": episode.collisions,
+        "mavlink": {name: int(endpoint.stats[name]) for name in counters},
+        "frames_published": feed.frames_published,
+        "frames_dropped": feed.frames_dropped,
+        "speed": config.speed,
+        "behind_events": behind,
+        "final_mode": emulator.mode.name,
+        "armed_at_end": emulator.armed,
+        "finite": all(math.isfinite(v) for v in truth.position_ned),
+    }
+
+
+def _install_signal_handlers(
+    stop: threading.Event, hard_stop: threading.Event
+) -> Callable[[], None]:
+    """SIGINT/SIGTERM end the episode; a second one skips the grace. Main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def handler(signum: int, _frame: object) -> None:
+        (hard_stop if stop.is_set() else stop).set()
+        logger.info("signal %d: %s", signum, "stopping now" if hard_stop.is_set() else "stopping")
+
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for sig, previous in old.items():
+            signal.signal(sig, previous)
+
+    return restore
+
+
+def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``codrone sitl`` options."""
+    parser.add_argument("--seed", type=int, default=0, help="world seed")
+    parser.add_argument("--difficulty", default="medium", choices=("easy", "medium", "hard"))
+    parser.add_argument(
+        "--world", default=None, help="'straight', 'wall' or a world JSON file (default: seed)"
+    )
+    parser.add_argument("--speed", type=float, default=1.0, help="sim seconds per wall second")
+    parser.add_argument(
+        "--time-limit", type=float, default=None, help="flight time limit, sim s from OFFBOARD"
+    )
+    parser.add_argument("--mavlink-host", default="127.0.0.1", help="companion address")
+    parser.add_argument("--mavlink-port", type=int, default=14540, help="companion UDP port")
+    parser.add_argument("--camera-host", default="127.0.0.1", help="camera feed bind address")
+    parser.add_argument("--camera-port", type=int, default=5600, help="camera feed TCP port")
+    parser.add_argument("--grace", type=float, default=3.0, help="wall s served after the end")
+    parser.add_argument("--result", default=None, help="write the result JSON here")
+
+
+def run_sitl_cli(args: argparse.Namespace) -> int:
+    """Run the bridge from parsed ``add_sitl_arguments`` options; prints a summary."""
+    config = BridgeConfig(
+        seed=args.seed,
+        difficulty=args.difficulty,
+        world=args.world,
+        speed=args.speed,
+        time_limit_s=args.time_limit,
+        mavlink_host=args.mavlink_host,
+        mavlink_port=args.mavlink_port,
+        camera_host=args.camera_host,
+        camera_port=args.camera_port,
+        grace_s=args.grace,
+        result_path=args.result,
+    )
+    result = run_bridge(config)
+    print(
+        f"sitl: {result['end_reason']} after {result['flight_duration_s']:.1f} s of flight, "
+        f"{result['distance_m']:.1f} m, setpoints {result['setpoint_rate_hz']:.1f} Hz "
+        f"(p99 gap {result['setpoint_gap_p99_s']:.3f} s), "
+        f"{result['offboard_loss_events']} offboard losses"
+    )
+    return 0
