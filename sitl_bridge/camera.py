@@ -1,0 +1,238 @@
+"""The drone's forward camera, rendered by PyBullet's TinyRenderer (CPU, no display).
+
+The camera sits ``forward_offset_m`` ahead of the drone's centre, looks along the drone's
+yaw with zero pitch and roll (a gimbal-stabilised view), and returns RGB plus a metric
+z-depth image. Depth is the simulator's privileged ground truth (the QoN reference).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pybullet as p
+
+from sitl_bridge.road import DASH_M, LINE_INSET_M, LINE_W_M, Road
+from sitl_bridge.world import CLIFF_OFFSET_M, WorldSpec
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Pixels, horizontal field of view (deg), clip planes (m), mount offset (m), rate (Hz)."""
+
+    width: int = 200
+    height: int = 200
+    hfov_deg: float = 90.0
+    near_m: float = 0.05
+    far_m: float = 100.0
+    forward_offset_m: float = 0.15
+    rate_hz: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
+        if not 0.0 < self.hfov_deg < 180.0:
+            raise ValueError(f"hfov_deg must be in (0, 180), got {self.hfov_deg}")
+        if self.near_m <= 0.0 or self.near_m >= self.far_m:
+            raise ValueError(f"need 0 < near_m < far_m, got {self.near_m}, {self.far_m}")
+        if self.rate_hz <= 0.0:
+            raise ValueError(f"rate_hz must be positive, got {self.rate_hz}")
+
+    @property
+    def vfov_deg(self) -> float:
+        """Vertical field of view (deg) giving ``hfov_deg`` across at this aspect ratio."""
+        aspect = self.width / self.height
+        return math.degrees(2.0 * math.atan(math.tan(math.radians(self.hfov_deg) / 2.0) / aspect))
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One capture: ``rgb`` (H, W, 3) uint8; ``depth_m`` (H, W) float32 metric z-depth
+    (along the optical axis from the camera plane), clipped to ``far_m``; ``t_capture_s``
+    on the simulation clock."""
+
+    seq: int
+    t_capture_s: float
+    rgb: np.ndarray
+    depth_m: np.ndarray
+
+
+def zbuffer_to_metres(zbuf: np.ndarray, near_m: float, far_m: float) -> np.ndarray:
+    """OpenGL depth-buffer values in [0, 1] to metric z-depth (m):
+    ``far * near / (far - (far - near) * zbuf)``; 0 -> near, 1 -> far."""
+    z = np.asarray(zbuf, dtype=np.float64)
+    return far_m * near_m / (far_m - (far_m - near_m) * z)
+
+
+def camera_eye(
+    position_world: tuple[float, float, float], yaw_world_rad: float, forward_offset_m: float
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Eye position and unit viewing direction (world frame) of the forward camera."""
+    fx, fy = math.cos(yaw_world_rad), math.sin(yaw_world_rad)
+    x, y, z = position_world
+    return (x + forward_offset_m * fx, y + forward_offset_m * fy, z), (fx, fy, 0.0)
+
+
+# Palette (RGB 0-255); the texture holds one block per colour, sampled at block centres.
+PALETTE = {
+    "asphalt": (72, 72, 78),
+    "line": (238, 238, 228),
+    "sea": (28, 92, 186),
+    "cliff": (128, 86, 52),
+    "grass": (84, 150, 62),
+}
+SKY_RGB = (178, 206, 235)
+_MIN_EYE_HEIGHT_M = 0.05  # a landed drone's camera still sits a little above the ground
+
+
+@dataclass(frozen=True)
+class GroundMap:
+    """The flat ground (z = 0) as a top-down label raster. ``labels[row, col]`` indexes
+    ``palette`` (K, 3) RGB uint8; cell (0, 0) is centred on world ``origin_xy`` (m), rows
+    run along +y, columns along +x, ``resolution_m`` per cell. Outside the raster the
+    ground has label 0."""
+
+    labels: np.ndarray
+    origin_xy: tuple[float, float]
+    resolution_m: float
+    palette: np.ndarray
+
+
+class ForwardCamera:
+    """Renders the forward camera in one PyBullet client.
+
+    With a :class:`GroundMap`, the flat ground is not drawn by TinyRenderer (which pays
+    ~0.15 us per covered pixel, and the ground covers half the frame) but intersected
+    analytically: with zero pitch and roll each pixel below the horizon meets z = 0 at a
+    z-depth of eye height / ray slope, so its depth is exact and its colour is one raster
+    lookup. It is then z-tested against TinyRenderer's depth, so objects still occlude it.
+    """
+
+    def __init__(
+        self, client_id: int, config: CameraConfig | None = None, ground: GroundMap | None = None
+    ) -> None:
+        self.client_id = client_id
+        self.config = config or CameraConfig()
+        self.ground = ground
+        c = self.config
+        # Pixel-centre ray slopes: right (a, per column) and down (b, per row) per unit of
+        # forward distance; pybullet's image has row 0 at the top.
+        f_x = (c.width / 2.0) / math.tan(math.radians(c.hfov_deg) / 2.0)
+        f_y = (c.height / 2.0) / math.tan(math.radians(c.vfov_deg) / 2.0)
+        self._ray_a = ((np.arange(c.width) + 0.5 - c.width / 2.0) / f_x)[None, :]
+        b = (np.arange(c.height) + 0.5 - c.height / 2.0) / f_y
+        self._ground_row0 = int(np.argmax(b > 0.0))  # first row below the horizon
+        self._ray_b = b[self._ground_row0 :, None]
+        # computeProjectionMatrixFOV takes the vertical FOV; ours is specified horizontally.
+        self._projection = p.computeProjectionMatrixFOV(
+            fov=c.vfov_deg,
+            aspect=c.width / c.height,
+            nearVal=c.near_m,
+            farVal=c.far_m,
+            physicsClientId=client_id,
+        )
+        self._seq = 0
+
+    def render(
+        self, position_world: tuple[float, float, float], yaw_world_rad: float, t_s: float
+    ) -> Frame:
+        """Render from the drone's centre ``position_world`` (m) and yaw (rad, world)."""
+        c = self.config
+        eye, fwd = camera_eye(position_world, yaw_world_rad, c.forward_offset_m)
+        target = (eye[0] + fwd[0], eye[1] + fwd[1], eye[2])
+        view = p.computeViewMatrix(eye, target, (0.0, 0.0, 1.0), physicsClientId=self.client_id)
+        _, _, rgba, zbuf, _ = p.getCameraImage(
+            c.width,
+            c.height,
+            viewMatrix=view,
+            projectionMatrix=self._projection,
+            renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self.client_id,
+        )
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(c.height, c.width, 4)[:, :, :3].copy()
+        depth = zbuffer_to_metres(np.asarray(zbuf).reshape(c.height, c.width), c.near_m, c.far_m)
+        depth_m = np.minimum(depth, c.far_m).astype(np.float32)
+        if self.ground is not None:
+            self._composite_ground(rgb, depth_m, eye, yaw_world_rad)
+        frame = Frame(self._seq, float(t_s), rgb, depth_m)
+        self._seq += 1
+        return frame
+
+    def _composite_ground(
+        self,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        eye: tuple[float, float, float],
+        yaw_world_rad: float,
+    ) -> None:
+        """Write ground pixels nearer than what TinyRenderer drew (in place)."""
+        g, c = self.ground, self.config
+        assert g is not None
+        z = max(eye[2], _MIN_EYE_HEIGHT_M) / self._ray_b  # (rows, 1) z-depth of the ground
+        cy, sy = math.cos(yaw_world_rad), math.sin(yaw_world_rad)
+        # Ground point = eye + z * (forward + a * right), right = (sin yaw, -cos yaw).
+        gx = eye[0] + z * (cy + self._ray_a * sy)
+        gy = eye[1] + z * (sy - self._ray_a * cy)
+        col = np.rint((gx - g.origin_xy[0]) / g.resolution_m).astype(np.intp)
+        row = np.rint((gy - g.origin_xy[1]) / g.resolution_m).astype(np.intp)
+        rows, cols = g.labels.shape
+        inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+        label = np.zeros(col.shape, dtype=np.uint8)
+        label[inside] = g.labels[row[inside], col[inside]]
+        zg = np.broadcast_to(z, col.shape).astype(np.float32)
+        r0 = self._ground_row0
+        nearer = (zg < depth_m[r0:]) & (zg < c.far_m)
+        rgb[r0:][nearer] = g.palette[label[nearer]]
+        depth_m[r0:][nearer] = zg[nearer]
+        # What neither TinyRenderer nor the ground covered is sky.
+        rgb[depth_m >= c.far_m] = SKY_RGB
+
+
+GROUND_LABELS = ("grass", "asphalt", "line", "sea")
+_GROUND_MARGIN_M = 70.0
+
+
+def build_ground_map(world: WorldSpec, road: Road, resolution_m: float = 0.1) -> GroundMap:
+    """Rasterise verges (grass), road, lane lines and sea of ``world`` for
+    :class:`ForwardCamera`'s analytic ground (labels: GROUND_LABELS)."""
+    pts = road.points
+    lo = pts.min(axis=0) - _GROUND_MARGIN_M
+    hi = pts.max(axis=0) + _GROUND_MARGIN_M
+    cols, rows = (np.ceil((hi - lo) / resolution_m) + 1).astype(int)
+    labels = np.zeros((rows, cols), dtype=np.uint8)
+    # Vertex normals from the mean of neighbouring segment headings.
+    seg = np.diff(pts, axis=0)
+    h_seg = np.arctan2(seg[:, 1], seg[:, 0])
+    h_prev = np.concatenate([[h_seg[0]], h_seg])
+    h_next = np.concatenate([h_seg, [h_seg[-1]]])
+    heading = h_prev + np.remainder(h_next - h_prev + np.pi, 2 * np.pi) / 2.0 - np.pi / 2.0
+    right = np.stack([np.sin(heading), -np.cos(heading)], axis=1)
+    shift = 3  # cv2 sub-pixel bits
+
+    def px(xy: np.ndarray) -> np.ndarray:
+        return np.rint((xy - lo) / resolution_m * (1 << shift)).astype(np.int32)
+
+    def stroke(lateral_m: float, width_m: float, label: int) -> None:
+        line = px(pts + lateral_m * right)
+        thick = max(1, round(width_m / resolution_m))
+        cv2.polylines(labels, [line], False, label, thick, cv2.LINE_8, shift)
+
+    hw = road.half_width_m
+    sea = 1.0 if world.sea_side == "right" else -1.0
+    sea_w = _GROUND_MARGIN_M - 5.0
+    stroke(sea * (hw + CLIFF_OFFSET_M + sea_w / 2.0), sea_w, GROUND_LABELS.index("sea"))
+    stroke(0.0, 2.0 * hw, GROUND_LABELS.index("asphalt"))
+    line_label = GROUND_LABELS.index("line")
+    for side in (-1.0, 1.0):
+        stroke(side * (hw - LINE_INSET_M - LINE_W_M / 2.0), LINE_W_M, line_label)
+    s_pts = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+    dashes = [
+        px(np.array([road.point_at(a)[:2], road.point_at(a + DASH_M)[:2]]))
+        for a in np.arange(0.0, s_pts[-1] - DASH_M, 2.0 * DASH_M)
+    ]
+    cv2.polylines(labels, dashes, False, line_label, 1, cv2.LINE_8, shift)
+    palette = np.array([PALETTE[name] for name in GROUND_LABELS], dtype=np.uint8)
+    return GroundMap(labels, (float(lo[0]), float(lo[1])), resolution_m, palette)
