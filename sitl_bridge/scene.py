@@ -1,0 +1,363 @@
+"""PyBullet bodies for a :class:`~sitl_bridge.world.WorldSpec`, streamed around the drone.
+
+TinyRenderer's cost grows with every visual shape in the client, in view or not, so the
+scene keeps only a window of road around the drone (by arc length) in the client: bodies
+entering the window are created, bodies leaving it are removed. Shapes are created once
+per kind and size and shared by every body that uses them.
+
+Ground, road, lane lines, sea and cliff come as one textured triangle mesh per road chunk
+(a palette texture, one texel per colour) so a chunk costs a single visual shape; the
+cliff face of each chunk is also its (concave, static) collision mesh. Road and ground
+have no collision: the vehicle model clamps at z = 0.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pybullet as p
+
+from sitl_bridge.camera import PALETTE
+from sitl_bridge.road import DASH_M, LINE_INSET_M, LINE_W_M, Road
+from sitl_bridge.world import CLIFF_OFFSET_M, Obstacle, WorldSpec
+
+PALETTE_INDEX = {name: i for i, name in enumerate(PALETTE)}
+_TEXEL_BLOCK_PX = 8
+# Heights (m) that keep coplanar layers apart in TinyRenderer's depth buffer.
+_Z_SEA, _Z_ROAD, _Z_LINE = 0.0, 0.0, 0.03
+_SEA_WIDTH_M = 25.0
+_CLIFF_HEIGHT_M = 8.0
+
+_COLOURS: dict[str, tuple[float, float, float, float]] = {
+    "pole": (0.85, 0.1, 0.1, 1.0),
+    "white": (0.95, 0.95, 0.95, 1.0),
+    "barrier": (1.0, 0.5, 0.05, 1.0),
+    "wall": (0.92, 0.8, 0.2, 1.0),
+    "trunk": (0.42, 0.27, 0.12, 1.0),
+    "canopy": (0.16, 0.55, 0.18, 1.0),
+    "bush": (0.08, 0.36, 0.12, 1.0),
+    "rock": (0.55, 0.55, 0.55, 1.0),
+    "glass": (0.2, 0.25, 0.3, 1.0),
+}
+_VEHICLE_COLOURS = (
+    (0.1, 0.3, 0.95, 1.0),
+    (0.95, 0.9, 0.1, 1.0),
+    (0.9, 0.1, 0.6, 1.0),
+    (0.1, 0.85, 0.85, 1.0),
+)
+
+
+@dataclass(frozen=True)
+class _Part:
+    """One primitive of an obstacle, in the obstacle's frame (base at z = 0)."""
+
+    shape: str  # "box" | "cylinder" | "sphere"
+    dims: tuple[float, ...]  # box: full extents; cylinder: (radius, length); sphere: (radius,)
+    offset: tuple[float, float, float]
+    colour: tuple[float, float, float, float]
+
+
+def obstacle_parts(o: Obstacle, index: int = 0) -> list[_Part]:
+    """The primitives that draw and collide obstacle ``o`` (``index`` picks a colour)."""
+    sx, sy, sz = o.size
+    if o.kind == "pole":
+        r = sx / 2.0
+        return [
+            _Part("cylinder", (r, sz), (0.0, 0.0, sz / 2.0), _COLOURS["pole"]),
+            # A slightly fatter band overdraws the red: a red-white pole from two shapes.
+            _Part("cylinder", (r * 1.05, sz * 0.25), (0.0, 0.0, sz * 0.6), _COLOURS["white"]),
+        ]
+    if o.kind == "barrier":
+        return [
+            _Part("box", (sx, sy, sz * 0.7), (0.0, 0.0, sz * 0.35), _COLOURS["barrier"]),
+            _Part("box", (sx, sy, sz * 0.3), (0.0, 0.0, sz * 0.85), _COLOURS["white"]),
+        ]
+    if o.kind == "vehicle":
+        paint = _VEHICLE_COLOURS[index % len(_VEHICLE_COLOURS)]
+        return [
+            _Part("box", (sx, sy, sz * 0.55), (0.0, 0.0, sz * 0.275), paint),
+            _Part(
+                "box",
+                (sx * 0.55, sy * 0.92, sz * 0.45),
+                (-sx * 0.05, 0.0, sz * 0.775),
+                _COLOURS["glass"],
+            ),
+        ]
+    if o.kind == "wall":
+        return [_Part("box", (sx, sy, sz), (0.0, 0.0, sz / 2.0), _COLOURS["wall"])]
+    if o.kind == "tree":
+        r = sx / 2.0
+        trunk_h = sz - r
+        return [
+            _Part("cylinder", (0.15, trunk_h), (0.0, 0.0, trunk_h / 2.0), _COLOURS["trunk"]),
+            _Part("sphere", (r,), (0.0, 0.0, sz - r), _COLOURS["canopy"]),
+        ]
+    if o.kind == "bush":
+        r = sx / 2.0
+        return [_Part("sphere", (r,), (0.0, 0.0, sz - r), _COLOURS["bush"])]
+    if o.kind == "rock":
+        return [_Part("box", (sx, sy, sz), (0.0, 0.0, sz / 2.0), _COLOURS["rock"])]
+    raise ValueError(f"unknown obstacle kind {o.kind!r}")
+
+
+def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+class Scene:
+    """The bodies of one world in one PyBullet client, streamed by road arc length."""
+
+    def __init__(
+        self,
+        world: WorldSpec,
+        road: Road,
+        client_id: int,
+        window_behind_m: float = 25.0,
+        window_ahead_m: float = 90.0,
+        chunk_m: float = 10.0,
+        mesh_ground: bool = False,
+    ) -> None:
+        """``mesh_ground``: also draw verges, road, lines and sea as meshes (TinyRenderer
+        only, ~2x slower frames); by default the camera composites them from
+        :func:`build_ground_map` and chunks hold only the cliff face."""
+        self.world, self.road, self.client_id = world, road, client_id
+        self.mesh_ground = mesh_ground
+        self.window_behind_m, self.window_ahead_m = window_behind_m, window_ahead_m
+        self._chunk_m = chunk_m
+        self._visual_cache: dict[tuple, int] = {}
+        self._collision_cache: dict[tuple, int] = {}
+        self._chunk_shapes: dict[int, tuple[int, int]] = {}
+        self._texture = self._load_palette()
+        n_chunks = max(1, math.ceil(road.length_m / chunk_m))
+        # Items to stream: chunks (ids 0..n-1), then obstacles (ids n..); each with an
+        # arc-length interval, active while it overlaps the window.
+        obstacle_s = np.array([road.project(o.x, o.y).s_m for o in world.obstacles])
+        chunk_lo = np.arange(n_chunks) * chunk_m
+        self._lo = np.concatenate([chunk_lo, obstacle_s])
+        self._hi = np.concatenate([chunk_lo + chunk_m, obstacle_s])
+        self._n_chunks = n_chunks
+        self._active: dict[int, list[int]] = {}
+
+    # -- streaming -------------------------------------------------------------------
+    def update(self, s_m: float) -> tuple[int, int]:
+        """Make the client hold the items within [s - behind, s + ahead] of road (m).
+        Returns (items created, items removed)."""
+        inside = (self._hi >= s_m - self.window_behind_m) & (self._lo <= s_m + self.window_ahead_m)
+        wanted = set(np.flatnonzero(inside).tolist())
+        leaving = [k for k in self._active if k not in wanted]
+        for k in leaving:
+            for body in self._active.pop(k):
+                p.removeBody(body, physicsClientId=self.client_id)
+        entering = [k for k in wanted if k not in self._active]
+        for k in sorted(entering):
+            self._active[k] = self._build_item(k)
+        return len(entering), len(leaving)
+
+    @property
+    def active_items(self) -> int:
+        return len(self._active)
+
+    @property
+    def item_count(self) -> int:
+        """Chunks plus obstacles in the whole world."""
+        return len(self._lo)
+
+    def _build_item(self, k: int) -> list[int]:
+        if k < self._n_chunks:
+            return [self._build_chunk(k)]
+        i = k - self._n_chunks
+        return [self._build_obstacle(self.world.obstacles[i], i)]
+
+    # -- obstacles -------------------------------------------------------------------
+    def _visual(self, part: _Part) -> int:
+        key = (part.shape, part.dims, part.colour)
+        if key not in self._visual_cache:
+            kw = self._shape_kwargs(part)
+            self._visual_cache[key] = p.createVisualShape(
+                rgbaColor=part.colour, physicsClientId=self.client_id, **kw
+            )
+        return self._visual_cache[key]
+
+    def _collision(self, part: _Part) -> int:
+        key = (part.shape, part.dims)
+        if key not in self._collision_cache:
+            kw = self._shape_kwargs(part)
+            if part.shape == "cylinder":  # createCollisionShape names the length "height"
+                kw["height"] = kw.pop("length")
+            self._collision_cache[key] = p.createCollisionShape(
+                physicsClientId=self.client_id, **kw
+            )
+        return self._collision_cache[key]
+
+    @staticmethod
+    def _shape_kwargs(part: _Part) -> dict:
+        if part.shape == "box":
+            return {"shapeType": p.GEOM_BOX, "halfExtents": [d / 2.0 for d in part.dims]}
+        if part.shape == "cylinder":
+            return {"shapeType": p.GEOM_CYLINDER, "radius": part.dims[0], "length": part.dims[1]}
+        return {"shapeType": p.GEOM_SPHERE, "radius": part.dims[0]}
+
+    def _build_obstacle(self, o: Obstacle, index: int) -> int:
+        """One static multibody: the first part is the base, the others fixed links."""
+        parts = obstacle_parts(o, index)
+        base = parts[0]
+        quat = _yaw_quat(o.yaw)
+        c, s = math.cos(o.yaw), math.sin(o.yaw)
+        bx, by, bz = base.offset
+        base_pos = (o.x + c * bx - s * by, o.y + s * bx + c * by, bz)
+        links = parts[1:]
+        rel = [(q.offset[0] - bx, q.offset[1] - by, q.offset[2] - bz) for q in links]
+        return p.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=self._collision(base),
+            baseVisualShapeIndex=self._visual(base),
+            basePosition=base_pos,
+            baseOrientation=quat,
+            linkMasses=[0.0] * len(links),
+            linkCollisionShapeIndices=[self._collision(q) for q in links],
+            linkVisualShapeIndices=[self._visual(q) for q in links],
+            linkPositions=rel,
+            linkOrientations=[(0.0, 0.0, 0.0, 1.0)] * len(links),
+            linkInertialFramePositions=[(0.0, 0.0, 0.0)] * len(links),
+            linkInertialFrameOrientations=[(0.0, 0.0, 0.0, 1.0)] * len(links),
+            linkParentIndices=[0] * len(links),
+            linkJointTypes=[p.JOINT_FIXED] * len(links),
+            linkJointAxis=[(0.0, 0.0, 1.0)] * len(links),
+            physicsClientId=self.client_id,
+        )
+
+    # -- ground, road, sea and cliff --------------------------------------------------
+    def _load_palette(self) -> int:
+        colours = np.array(list(PALETTE.values()), dtype=np.uint8)[None, :, ::-1]  # BGR
+        image = np.repeat(np.repeat(colours, _TEXEL_BLOCK_PX, axis=1), _TEXEL_BLOCK_PX, axis=0)
+        fd, path = tempfile.mkstemp(suffix=".png", prefix="codrone-palette-")
+        os.close(fd)
+        try:
+            cv2.imwrite(path, image)
+            return p.loadTexture(path, physicsClientId=self.client_id)
+        finally:
+            os.unlink(path)
+
+    def _uv(self, colour: str) -> list[float]:
+        return [(PALETTE_INDEX[colour] + 0.5) / len(PALETTE), 0.5]
+
+    def _textured_instance(self, visual: int, collision: int = -1) -> int:
+        body = p.createMultiBody(0.0, collision, visual, physicsClientId=self.client_id)
+        p.changeVisualShape(
+            body,
+            -1,
+            textureUniqueId=self._texture,
+            rgbaColor=[1, 1, 1, 1],
+            physicsClientId=self.client_id,
+        )
+        return body
+
+    def _build_chunk(self, k: int) -> int:
+        if k not in self._chunk_shapes:  # re-entering the window reuses the mesh
+            self._chunk_shapes[k] = self._chunk_meshes(k)
+        visual, collision = self._chunk_shapes[k]
+        return self._textured_instance(visual, collision)
+
+    def _chunk_meshes(self, k: int) -> tuple[int, int]:
+        road, hw = self.road, self.road.half_width_m
+        s = np.arange(k * self._chunk_m, (k + 1) * self._chunk_m + 1e-6, 1.0)
+        s = np.unique(np.clip(np.append(s, (k + 1) * self._chunk_m), 0.0, road.length_m))
+        centre = np.array([road.point_at(v)[:2] for v in s])
+        # Offsets follow the mean of neighbouring segment normals so chunks meet cleanly.
+        heading = np.array([_mean_heading(road, v) for v in s])
+        right = np.stack([np.sin(heading), -np.cos(heading)], axis=1)
+        sea = 1.0 if self.world.sea_side == "right" else -1.0
+        shore = hw + CLIFF_OFFSET_M
+        mesh = _Mesh()
+        if self.mesh_ground:
+            mesh.ribbon(centre, right, -hw, hw, _Z_ROAD, self._uv("asphalt"))
+            for lo in (-hw + LINE_INSET_M, hw - LINE_INSET_M - LINE_W_M):
+                mesh.ribbon(centre, right, lo, lo + LINE_W_M, _Z_LINE, self._uv("line"))
+            dashed = (np.floor(s[:-1] / DASH_M) % 2) == 0
+            mesh.ribbon(centre, right, -0.06, 0.06, _Z_LINE, self._uv("line"), keep=dashed)
+            far = sea * (shore + _SEA_WIDTH_M)
+            mesh.ribbon(centre, right, *sorted((sea * shore, far)), _Z_SEA, self._uv("sea"))
+            # Verges abut road and sea rather than lying under them: TinyRenderer pays per
+            # drawn pixel, so a ground plane's overdraw would cost a whole extra layer.
+            for side in (-1.0, 1.0):
+                lo, hi = sorted((side * hw, side * shore))
+                mesh.ribbon(centre, right, lo, hi, _Z_SEA, self._uv("grass"))
+        cliff = _Mesh()
+        cliff.wall(centre, right, -sea * shore, _CLIFF_HEIGHT_M, self._uv("cliff"))
+        mesh.extend(cliff)
+        visual = p.createVisualShape(
+            p.GEOM_MESH,
+            vertices=mesh.vertices,
+            indices=mesh.indices,
+            uvs=mesh.uvs,
+            normals=mesh.normals,
+            physicsClientId=self.client_id,
+        )
+        collision = p.createCollisionShape(
+            p.GEOM_MESH,
+            vertices=cliff.vertices,
+            indices=cliff.indices,
+            flags=p.GEOM_FORCE_CONCAVE_TRIMESH,
+            physicsClientId=self.client_id,
+        )
+        return visual, collision
+
+
+def _mean_heading(road: Road, s: float) -> float:
+    a = road.point_at(max(s - 0.5, 0.0))[2]
+    b = road.point_at(min(s + 0.5, road.length_m))[2]
+    return a + math.remainder(b - a, 2.0 * math.pi) / 2.0
+
+
+class _Mesh:
+    """Triangles with per-vertex uv and normal, built from strips along the road."""
+
+    def __init__(self) -> None:
+        self.vertices: list[list[float]] = []
+        self.indices: list[int] = []
+        self.uvs: list[list[float]] = []
+        self.normals: list[list[float]] = []
+
+    def extend(self, other: _Mesh) -> None:
+        base = len(self.vertices)
+        self.vertices += other.vertices
+        self.uvs += other.uvs
+        self.normals += other.normals
+        self.indices += [base + i for i in other.indices]
+
+    def _quad(self, corners: np.ndarray, uv: list[float], normal: np.ndarray) -> None:
+        """corners (4, 3) counter-clockwise seen from the side ``normal`` points to."""
+        b = len(self.vertices)
+        self.vertices += corners.tolist()
+        self.uvs += [uv] * 4
+        self.normals += [normal.tolist()] * 4
+        self.indices += [b, b + 1, b + 2, b, b + 2, b + 3]
+
+    def ribbon(self, centre, right, lat0, lat1, z, uv, keep=None) -> None:
+        """A flat strip between lateral offsets lat0 < lat1 (m, right-positive), facing up."""
+        up = np.array([0.0, 0.0, 1.0])
+        for i in range(len(centre) - 1):
+            if keep is not None and not keep[i]:
+                continue
+            a0, a1 = centre[i] + lat0 * right[i], centre[i] + lat1 * right[i]
+            b0, b1 = centre[i + 1] + lat0 * right[i + 1], centre[i + 1] + lat1 * right[i + 1]
+            # Travel x right-turn: (a0, a1, b1, b0) runs counter-clockwise seen from above.
+            quad = np.array([[*a0, z], [*a1, z], [*b1, z], [*b0, z]])
+            self._quad(quad, uv, up)
+
+    def wall(self, centre, right, lat, height, uv) -> None:
+        """A vertical face at lateral ``lat`` (m), facing the road centre."""
+        inward = -math.copysign(1.0, lat)
+        for i in range(len(centre) - 1):
+            a, b = centre[i] + lat * right[i], centre[i + 1] + lat * right[i + 1]
+            quad = np.array([[*a, 0.0], [*b, 0.0], [*b, height], [*a, height]])
+            normal = np.array([*(inward * right[i]), 0.0])
+            e1, e2 = quad[1] - quad[0], quad[2] - quad[0]
+            if np.dot(np.cross(e1, e2), normal) < 0.0:
+                quad = quad[::-1].copy()
+            self._quad(quad, uv, normal)
