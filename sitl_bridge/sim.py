@@ -1,0 +1,298 @@
+"""The simulated-time core of the SITL bridge.
+
+:class:`SimCore` steps a :class:`~sitl_bridge.vehicle.QuadrotorModel` in a streamed
+PyBullet world on a virtual clock: no MAVLink, no wall clock, no threads. The real-time
+bridge calls :meth:`SimCore.step` from its own loop; a fast simulator calls it as fast as
+it can. Every PyBullet call names this core's own DIRECT client, so several cores live in
+one process without seeing each other.
+
+Frames: the vehicle lives in local NED; PyBullet bodies live in the world frame (x north,
+y west, z up), converted with :mod:`sitl_bridge.frames`. Units: metres, seconds, radians.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pybullet as p
+
+from sitl_bridge.camera import CameraConfig, ForwardCamera, Frame, build_ground_map
+from sitl_bridge.frames import ned_to_world, yaw_ned_to_world, yaw_world_to_ned
+from sitl_bridge.road import Road
+from sitl_bridge.scene import Scene
+from sitl_bridge.vehicle import QuadrotorModel, VehicleParams
+from sitl_bridge.world import WorldSpec
+
+END_COLLISION = "collision"
+END_DEVIATION = "deviation"
+END_TIME_LIMIT = "time_limit"
+END_STOPPED = "stopped"
+
+# Stream the scene this often (sim s) or after this much travel (m), whichever first.
+_STREAM_PERIOD_S = 0.5
+_STREAM_MOVE_M = 3.0
+_DRONE_MASS_KG = 1.0  # Bullet skips static-static pairs: the drone must be dynamic
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Physics rate (Hz), camera, deviation margin beyond the road edge (m), optional
+    episode time limit (sim s), streaming window (m of road behind / ahead of the drone),
+    drone collision box full extents (m); ``mesh_ground`` renders the ground as meshes
+    instead of compositing it analytically (same picture, about twice the frame cost)."""
+
+    physics_hz: float = 100.0
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    deviation_margin_m: float = 3.0
+    time_limit_s: float | None = None
+    window_behind_m: float = 25.0
+    window_ahead_m: float = 90.0
+    drone_size_m: tuple[float, float, float] = (0.5, 0.5, 0.15)
+    # True draws the flat ground with TinyRenderer too (slower; for cross-checks).
+    mesh_ground: bool = False
+
+    def __post_init__(self) -> None:
+        if self.physics_hz <= 0.0:
+            raise ValueError(f"physics_hz must be positive, got {self.physics_hz}")
+        if self.time_limit_s is not None and self.time_limit_s <= 0.0:
+            raise ValueError(f"time_limit_s must be positive or None, got {self.time_limit_s}")
+        if min(self.drone_size_m) <= 0.0:
+            raise ValueError(f"drone_size_m must be positive, got {self.drone_size_m}")
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """Privileged state after a step. ``distance_m``: arc length flown along the road
+    (m); ``lateral_offset_m``: from the road centre, positive right of travel (m)."""
+
+    t_s: float
+    position_ned: tuple[float, float, float]
+    velocity_ned: tuple[float, float, float]
+    yaw_rad: float
+    collision: bool
+    distance_m: float
+    lateral_offset_m: float
+    end_reason: str | None
+
+
+@dataclass(frozen=True)
+class StepResult:
+    truth: GroundTruth
+    frame: Frame | None  # set only on steps where the camera fired
+
+
+def _tilt_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of intrinsic Z-Y-X (yaw, pitch, roll) Euler angles."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
+
+
+class SimCore:
+    """One simulated drone in one world, stepped in simulated time."""
+
+    def __init__(
+        self,
+        world: WorldSpec,
+        config: SimConfig | None = None,
+        vehicle_params: VehicleParams | None = None,
+    ) -> None:
+        self.world = world
+        self.config = config or SimConfig()
+        self.road = Road(world.centreline, world.road_width_m)
+        self.dt_s = 1.0 / self.config.physics_hz
+        self.client_id = p.connect(p.DIRECT)
+        try:
+            self._setup(vehicle_params)
+        except Exception:
+            p.disconnect(physicsClientId=self.client_id)
+            raise
+
+    def _setup(self, vehicle_params: VehicleParams | None) -> None:
+        cfg, cid = self.config, self.client_id
+        x0, y0, heading0 = self.road.point_at(0.0)
+        self._s0 = self.road.project(x0, y0).s_m
+        self.vehicle = QuadrotorModel(
+            vehicle_params, position_ned=(0.0, 0.0, 0.0), yaw_rad=yaw_world_to_ned(heading0)
+        )
+        half = [d / 2.0 for d in cfg.drone_size_m]
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+        # No visual: the camera sits inside the airframe's box and must not see it.
+        self.drone_body = p.createMultiBody(
+            _DRONE_MASS_KG, shape, -1, self._body_position(), physicsClientId=cid
+        )
+        self.scene = Scene(
+            self.world,
+            self.road,
+            cid,
+            cfg.window_behind_m,
+            cfg.window_ahead_m,
+            mesh_ground=cfg.mesh_ground,
+        )
+        ground = None if cfg.mesh_ground else build_ground_map(self.world, self.road)
+        self.camera = ForwardCamera(cid, cfg.camera, ground)
+        self._steps = 0
+        self._frames_taken = 0
+        self._end_reason: str | None = None
+        self._frozen = False
+        self._s_hint = self._s0
+        self._stream_t = -math.inf
+        self._stream_s = -math.inf
+        self._update_stream(self._s0)
+        self._place_body()
+        self.last_truth = self._truth(collision=False)
+
+    # -- properties ------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        """Simulated seconds since construction."""
+        return self._steps * self.dt_s  # a product, not a running sum: no drift
+
+    @property
+    def end_reason(self) -> str | None:
+        return self._end_reason
+
+    @property
+    def done(self) -> bool:
+        return self._end_reason is not None
+
+    def body_count(self) -> int:
+        """Bodies in this core's client now (drone, ground, streamed items)."""
+        return p.getNumBodies(physicsClientId=self.client_id)
+
+    # -- stepping --------------------------------------------------------------------
+    def step(self) -> StepResult:
+        """One physics tick of ``dt_s``: vehicle, body pose, contacts, end conditions,
+        streaming, and the camera when the clock crosses its next k / rate_hz instant."""
+        if not self._frozen:
+            self.vehicle.step(self.dt_s)
+        self._steps += 1
+        self._place_body()
+        collision = self._in_contact()
+        if collision and not self._frozen:
+            # Freeze where it hit: motors off, no falling through whatever it touched.
+            self.vehicle.idle()
+            st = self.vehicle.state
+            st.velocity_ned[:] = 0.0
+            st.acceleration_ned[:] = 0.0
+            st.yaw_rate_rad_s = 0.0
+            self._frozen = True
+        truth = self._truth(collision)
+        if self._end_reason is None:
+            reason = self._check_end(truth)
+            if reason is not None:
+                self._end_reason = reason
+                truth = replace(truth, end_reason=reason)
+        self.last_truth = truth
+        s = truth.distance_m + self._s0
+        if (
+            self.t_s - self._stream_t >= _STREAM_PERIOD_S
+            or abs(s - self._stream_s) >= _STREAM_MOVE_M
+        ):
+            self._update_stream(s)
+        frame = None
+        # Capture k fires at k / rate_hz; integer bookkeeping keeps the cadence exact.
+        next_capture_s = (self._frames_taken + 1) / self.config.camera.rate_hz
+        if self.t_s + 1e-9 >= next_capture_s:
+            self._frames_taken = math.floor((self.t_s + 1e-9) * self.config.camera.rate_hz)
+            frame = self.render()
+        return StepResult(truth, frame)
+
+    def render(self) -> Frame:
+        """Render the forward camera now, at the current simulated time."""
+        st = self.vehicle.state
+        pos = ned_to_world(st.position_ned)
+        return self.camera.render(
+            (float(pos[0]), float(pos[1]), float(pos[2])), yaw_ned_to_world(st.yaw_rad), self.t_s
+        )
+
+    def end_episode(self, reason: str) -> None:
+        """End the episode from outside (e.g. "time_limit", "stopped"); first reason sticks."""
+        if self._end_reason is None:
+            self._end_reason = reason
+
+    # -- internals -------------------------------------------------------------------
+    def _body_position(self) -> list[float]:
+        n, e, d = self.vehicle.state.position_ned.tolist()
+        return [n, -e, -d]  # frames.ned_to_world, without a numpy round trip per tick
+
+    def _place_body(self) -> None:
+        st = self.vehicle.state
+        roll, pitch = st.roll_pitch()
+        # NED -> world (z up, y left): roll keeps its sign, pitch and yaw flip.
+        quat = _tilt_quaternion(roll, -pitch, yaw_ned_to_world(st.yaw_rad))
+        pos = self._body_position()
+        # The ground has no collision shape; keep the box's bottom at z >= 0 anyway so a
+        # landed drone never reaches into the low items around it.
+        pos[2] = max(pos[2], self.config.drone_size_m[2] / 2.0)
+        p.resetBasePositionAndOrientation(
+            self.drone_body, pos, quat, physicsClientId=self.client_id
+        )
+
+    def _in_contact(self) -> bool:
+        p.performCollisionDetection(physicsClientId=self.client_id)
+        contacts = p.getContactPoints(bodyA=self.drone_body, physicsClientId=self.client_id)
+        # Bullet reports points within its contact margin too: only penetration counts.
+        return any(c[8] <= 0.0 for c in contacts)
+
+    def _truth(self, collision: bool) -> GroundTruth:
+        st = self.vehicle.state
+        n, e, d = st.position_ned.tolist()
+        rp = self.road.project(n, -e, hint_s=self._s_hint)  # world x = north, y = -east
+        self._s_hint = rp.s_m
+        vn, ve, vd = st.velocity_ned.tolist()
+        return GroundTruth(
+            t_s=self.t_s,
+            position_ned=(n, e, d),
+            velocity_ned=(vn, ve, vd),
+            yaw_rad=float(st.yaw_rad),
+            collision=collision,
+            distance_m=rp.s_m - self._s0,
+            lateral_offset_m=rp.lateral_m,
+            end_reason=self._end_reason,
+        )
+
+    def _check_end(self, truth: GroundTruth) -> str | None:
+        if truth.collision:
+            return END_COLLISION
+        if abs(truth.lateral_offset_m) > self.road.half_width_m + self.config.deviation_margin_m:
+            return END_DEVIATION
+        limit = self.config.time_limit_s
+        if limit is not None and self.t_s >= limit - 1e-9:
+            return END_TIME_LIMIT
+        return None
+
+    def _update_stream(self, s_m: float) -> None:
+        self.scene.update(s_m)
+        self._stream_t, self._stream_s = self.t_s, s_m
+
+    # -- lifetime --------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect this core's PyBullet client (idempotent)."""
+        if self.client_id >= 0:
+            p.disconnect(physicsClientId=self.client_id)
+            self.client_id = -1
+
+    def __enter__(self) -> SimCore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):  # interpreter shutdown: pybullet may be gone
+            self.close()
+
+    @property
+    def position_world(self) -> np.ndarray:
+        """Drone centre in the world frame (m)."""
+        return ned_to_world(self.vehicle.state.position_ned)
