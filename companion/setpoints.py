@@ -128,17 +128,18 @@ class SetpointStreamer:
 
     async def _transition(self, state: Guard) -> None:
         previous, self.guard = self.guard, state
-        if state is Guard.ZERO and previous is Guard.FRESH:
+        if state is Guard.ZERO and previous is Guard.FRESH and self.offboard_active:
             self.stats.zero_events += 1
             log.warning("no fresh decision for %.1f s: commanding zero velocity", self.stale_zero_s)
+        elif state is Guard.HOLD and not self.offboard_active:
+            log.debug("no decisions and not in offboard: streaming zero velocity")
         elif state is Guard.HOLD:
             self.stats.hold_events += 1
             log.warning("no fresh decision for %.1f s: switching to Hold", self.stale_hold_s)
-            if self.offboard_active:
-                try:
-                    await self.sink.stop_offboard()
-                except Exception as exc:
-                    log.error("could not leave offboard for Hold: %s", exc)
+            try:
+                await self.sink.stop_offboard()
+            except Exception as exc:
+                log.error("could not leave offboard for Hold: %s", exc)
         elif state is Guard.FRESH and previous is Guard.HOLD:
             self.guard = Guard.HOLD  # stays HOLD until offboard is re-entered after a send
         elif state is Guard.FRESH:

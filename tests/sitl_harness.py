@@ -116,6 +116,7 @@ class SentLog:
     """Every setpoint the companion hands to MAVSDK: (monotonic s, forward m/s)."""
 
     sent: list[tuple[float, float]] = field(default_factory=list)
+    hold_requests: list[float] = field(default_factory=list)  # monotonic s of each ACKed Hold
 
 
 def record_setpoints(app: CompanionApp) -> SentLog:
@@ -126,7 +127,14 @@ def record_setpoints(app: CompanionApp) -> SentLog:
         await original(forward_m_s, yaw_rate_rad_s)
         log.sent.append((time.monotonic(), forward_m_s))
 
+    original_stop = app.link.stop_offboard
+
+    async def recording_stop() -> None:
+        await original_stop()
+        log.hold_requests.append(time.monotonic())
+
     app.link.set_velocity_body = recording  # type: ignore[method-assign]
+    app.link.stop_offboard = recording_stop  # type: ignore[method-assign]
     return log
 
 
