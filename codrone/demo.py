@@ -22,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from codrone.flight_plot import plot_flight
 from companion.decision_log import read_decision_log
+from sitl_bridge.world import generate_world
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +73,7 @@ def summarise(bridge: dict[str, Any], decisions: list[dict], policy: str) -> dic
     return {
         "world_seed": bridge.get("world_seed"),
         "difficulty": bridge.get("difficulty"),
-        "duration_s": bridge.get("duration_s"),
+        "duration_s": bridge.get("flight_duration_s"),
         "distance_m": bridge.get("distance_m"),
         "end_reason": bridge.get("end_reason"),
         "decisions": len(decisions),
@@ -83,7 +85,7 @@ def summarise(bridge: dict[str, Any], decisions: list[dict], policy: str) -> dic
         },
         "offboard_loss_events": bridge.get("offboard_loss_events"),
         "policy": policy,
-        "bridge": bridge,
+        "bridge": {k: v for k, v in bridge.items() if k != "trajectory_t_north_east"},
     }
 
 
@@ -117,7 +119,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         ["sitl", "--seed", str(args.seed), "--difficulty", args.difficulty,
          "--speed", str(args.speed), "--time-limit", str(args.duration),
          "--mavlink-port", str(mav_port), "--camera-port", str(cam_port),
-         "--result", str(result_path)],
+         "--result", str(result_path), "--grace", "120"],
         out / "bridge.log",
     )  # fmt: skip
     companion = _spawn(
@@ -153,6 +155,14 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     summary = summarise(result, decisions, args.policy)
     summary["companion_exit_code"] = companion_rc
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    world = generate_world(args.seed, args.difficulty)
+    plot_flight(
+        world,
+        result.get("trajectory_t_north_east", []),
+        out / "flight.png",
+        title=f"seed {args.seed} ({args.difficulty}), {args.policy}: "
+        f"{summary['end_reason']} after {summary['distance_m']:.0f} m",
+    )
     return summary
 
 
@@ -163,5 +173,8 @@ def run_demo_cli(args: argparse.Namespace) -> int:
         log.error("%s", exc)
         return 1
     print(format_summary(summary))
-    print(f"summary written to {Path(args.out) / 'summary.json'}")
+    print(
+        f"summary written to {Path(args.out) / 'summary.json'}, "
+        f"flight plot {Path(args.out) / 'flight.png'}"
+    )
     return 0

@@ -6,7 +6,9 @@ collisions, sends due telemetry and publishes the new camera frame. Deadlines ar
 computed from the start (tick k is due at ``k * dt / speed``), so sleeping never
 accumulates drift; when the host falls behind it catches up a bounded number of ticks and
 then re-bases the clock instead of spiralling. After the episode ends it keeps serving
-MAVLink for a short grace so the companion can land and disarm, then writes the result.
+MAVLink so the companion can land and disarm: for ``grace_s`` of wall time, or until a
+stop signal arrives. The result is written as soon as the episode ends (so a supervisor
+such as ``codrone demo`` can react while the bridge still serves) and again at exit.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from sitl_bridge.world import WorldSpec, generate_world, straight_world, wall_wo
 logger = logging.getLogger(__name__)
 
 _MAX_CATCHUP_TICKS = 20  # ticks run back to back before the clock is re-based
+_TRAJECTORY_PERIOD_S = 0.5  # sim s between trajectory samples in the result
 
 
 @dataclass
@@ -95,11 +98,15 @@ class _Episode:
         self.collisions = 0
         self.max_lateral_m = 0.0
         self.end_t_s: float | None = None
+        self.trajectory: list[tuple[float, float, float]] = []  # (t, north, east), sim s / m
         self._was_colliding = False
 
     def observe(self, truth: Any) -> None:
         if self.end_t_s is not None:
             return
+        if not self.trajectory or truth.t_s - self.trajectory[-1][0] >= _TRAJECTORY_PERIOD_S:
+            north, east, _ = truth.position_ned
+            self.trajectory.append((round(truth.t_s, 2), round(north, 2), round(east, 2)))
         if truth.collision and not self._was_colliding:
             self.collisions += 1
         self._was_colliding = truth.collision
@@ -147,7 +154,15 @@ def run_bridge(
         )  # fmt: skip
         if on_ready is not None:
             on_ready(ports)
-        episode, behind = _loop(config, sim, emulator, endpoint, feed, stop, hard_stop)
+
+        def on_end(episode: _Episode, behind: int) -> None:
+            if config.result_path:
+                write_json_atomic(
+                    config.result_path,
+                    _result(config, world, sim, emulator, endpoint, feed, episode, behind),
+                )
+
+        episode, behind = _loop(config, sim, emulator, endpoint, feed, stop, hard_stop, on_end)
         result = _result(config, world, sim, emulator, endpoint, feed, episode, behind)
     finally:
         restore()
@@ -169,6 +184,7 @@ def _loop(
     feed: FrameFeedServer,
     stop: threading.Event,
     hard_stop: threading.Event,
+    on_end: Callable[[_Episode, int], None],
 ) -> tuple[_Episode, int]:
     episode = _Episode()
     wall_per_tick = sim.dt_s / config.speed
@@ -176,10 +192,15 @@ def _loop(
     ticks = 0
     behind = 0
     grace_until: float | None = None
+    stopped_before_end = False
     next_status = wall0 + config.status_period_s
     while True:
         now = time.monotonic()
-        if grace_until is not None and (now >= grace_until or hard_stop.is_set()):
+        if grace_until is not None and (
+            now >= grace_until
+            or hard_stop.is_set()
+            or (stop.is_set() and not stopped_before_end)  # a stop after the end ends it
+        ):
             return episode, behind
         due = int((now - wall0) / wall_per_tick)
         if due - ticks > _MAX_CATCHUP_TICKS:
@@ -195,7 +216,9 @@ def _loop(
             sim.end_episode("stopped")  # no-op when the sim already ended it
             episode.end_t_s = sim.t_s
             logger.info("episode ended: %s at t=%.2f s", sim.end_reason, sim.t_s)
+            stopped_before_end = stop.is_set()
             grace_until = time.monotonic() + config.grace_s
+            on_end(episode, behind)
         if now >= next_status:
             next_status += config.status_period_s
             _log_status(sim, emulator, endpoint)
@@ -279,6 +302,7 @@ def _result(
         "final_mode": emulator.mode.name,
         "armed_at_end": emulator.armed,
         "finite": all(math.isfinite(v) for v in truth.position_ned),
+        "trajectory_t_north_east": episode.trajectory,
     }
 
 
@@ -323,19 +347,24 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_sitl_cli(args: argparse.Namespace) -> int:
     """Run the bridge from parsed ``add_sitl_arguments`` options; prints a summary."""
-    config = BridgeConfig(
-        seed=args.seed,
-        difficulty=args.difficulty,
-        world=args.world,
-        speed=args.speed,
-        time_limit_s=args.time_limit,
-        mavlink_host=args.mavlink_host,
-        mavlink_port=args.mavlink_port,
-        camera_host=args.camera_host,
-        camera_port=args.camera_port,
-        grace_s=args.grace,
-        result_path=args.result,
-    )
+    try:
+        config = BridgeConfig(
+            seed=args.seed,
+            difficulty=args.difficulty,
+            world=args.world,
+            speed=args.speed,
+            time_limit_s=args.time_limit,
+            mavlink_host=args.mavlink_host,
+            mavlink_port=args.mavlink_port,
+            camera_host=args.camera_host,
+            camera_port=args.camera_port,
+            grace_s=args.grace,
+            result_path=args.result,
+        )
+        load_world(config)  # fail here, with a clear message, not half-way through start-up
+    except (OSError, ValueError) as exc:
+        logger.error("cannot start the bridge: %s", exc)
+        return 2
     result = run_bridge(config)
     print(
         f"sitl: {result['end_reason']} after {result['flight_duration_s']:.1f} s of flight, "
