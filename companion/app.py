@@ -141,7 +141,7 @@ class CompanionApp:
         await self.link.start_offboard()
 
     async def _navigate(self) -> None:
-        self.streamer.offboard_active = True
+        self.streamer.engage()
         self.loop.start_navigation()
         self.notifier.status("navigating")
         started = time.monotonic()
@@ -189,7 +189,10 @@ class CompanionApp:
             except VehicleLinkError as exc:
                 log.warning("%s: %s", what, exc)
         try:
-            await self.link.wait_until("landed", lambda tel: not tel.in_air, timeout_s=30.0)
+            # Disarmed counts too: a vehicle that crashed or was disarmed by the pilot is done.
+            await self.link.wait_until(
+                "landed", lambda tel: not tel.in_air or tel.armed is False, timeout_s=30.0
+            )
             await self.link.wait_until("disarmed", lambda tel: tel.armed is False, timeout_s=5.0)
         except VehicleLinkError:
             with contextlib.suppress(VehicleLinkError):

@@ -90,6 +90,14 @@ class SetpointStreamer:
         self._wake.set()
         return sent
 
+    def engage(self) -> None:
+        """Offboard has just started: the guard's clock starts now, from zero velocity."""
+        self._command = ZERO
+        self._decided_at = self.clock()
+        self.guard = Guard.FRESH
+        self.offboard_active = True
+        self._wake.set()
+
     def hold_off(self) -> None:
         """Treat the current decision as stale now (e.g. the app paused navigation)."""
         self._decided_at = self.clock() - self.stale_hold_s - 1.0

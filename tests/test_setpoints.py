@@ -41,7 +41,7 @@ def test_guard_state_thresholds(age, expected):
 async def test_stalled_decisions_give_zero_velocity_then_hold_then_recover():
     sink = RecordingSink()
     streamer = SetpointStreamer(sink, rate_hz=50.0, stale_zero_s=0.3, stale_hold_s=0.8)
-    streamer.offboard_active = True
+    streamer.engage()
     task = asyncio.create_task(streamer.run())
     try:
         t0 = time.monotonic()
@@ -94,3 +94,18 @@ async def test_a_failing_send_is_counted_and_the_stream_goes_on():
     task.cancel()
     assert streamer.stats.send_errors >= 5
     assert len(streamer.stats.send_times) >= 5
+
+
+async def test_engaged_offboard_with_no_decision_at_all_still_goes_to_hold():
+    sink = RecordingSink()
+    streamer = SetpointStreamer(sink, rate_hz=50.0, stale_zero_s=0.1, stale_hold_s=0.4)
+    task = asyncio.create_task(streamer.run())
+    await asyncio.sleep(0.6)  # waiting for the operator: no Hold requests before offboard
+    assert not sink.calls
+    engaged_at = time.monotonic()
+    streamer.engage()
+    await asyncio.sleep(0.7)
+    task.cancel()
+    assert [what for _, what in sink.calls] == ["stop_offboard"]
+    assert 0.38 <= sink.calls[0][0] - engaged_at <= 0.5
+    assert all(fwd == 0.0 for _, fwd, _ in sink.sent)
