@@ -1,0 +1,162 @@
+"""Closed-loop flights in simulated time: the same core and control law as the real-time
+stack, as fast as the CPU allows.
+
+:func:`fly` takes off to the cruise altitude with a position setpoint (the way the
+companion's takeoff does, minus MAVLink), then every decision period: newest camera frame
+→ ``policy.decide`` → :func:`companion.caa.low_pass` → :func:`companion.caa.velocity_command`
+→ ``vehicle.set_velocity_body``. The flight clock (and the time limit) starts when the
+takeoff ends; ``distance_m`` is arc length along the road from the start.
+
+A decision may act late: with ``decision_latency_s`` > 0 the command computed on the frame
+captured at time t is applied at t + latency (the vehicle keeps the previous command in
+between), so latency models (onboard compute, offloading) can plug in here.
+
+End reasons: the core's ``collision`` / ``deviation``, ``time_limit``, and ``stopped``
+when the drone gains less than ``stop_progress_m`` of road in ``stop_window_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass
+
+from companion import caa
+from companion.camera import CameraFrame
+from companion.policy import Policy
+from sitl_bridge.camera import Frame
+from sitl_bridge.sim import END_STOPPED, END_TIME_LIMIT, SimConfig, SimCore
+from sitl_bridge.world import WorldSpec
+
+TAKEOFF_TOLERANCE_M = 0.05
+TAKEOFF_TIMEOUT_S = 20.0
+
+
+@dataclass(frozen=True)
+class FlightRecord:
+    """One flight. Distances m, times s (simulated), latency ms."""
+
+    seed: int
+    difficulty: str
+    policy: str
+    v_max_m_s: float
+    distance_m: float
+    end_reason: str
+    duration_s: float
+    decisions: int
+    decision_latency_ms: float
+    max_abs_lateral_m: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def to_camera_frame(frame: Frame) -> CameraFrame:
+    """A sim capture as the companion sees it (capture time on the sim clock)."""
+    return CameraFrame(frame.seq, frame.t_capture_s, frame.rgb, frame.depth_m)
+
+
+def take_off(sim: SimCore, altitude_m: float) -> None:
+    """Climb straight up to ``altitude_m`` (m) with a position setpoint; raises
+    RuntimeError if the altitude is not reached within 20 sim s."""
+    n, e, _ = sim.vehicle.state.position_ned
+    sim.vehicle.set_position(float(n), float(e), -altitude_m, sim.vehicle.state.yaw_rad)
+    t0 = sim.t_s
+    while abs(sim.vehicle.state.altitude_m - altitude_m) > TAKEOFF_TOLERANCE_M:
+        sim.step()
+        if sim.done or sim.t_s - t0 > TAKEOFF_TIMEOUT_S:
+            raise RuntimeError(f"takeoff to {altitude_m} m failed ({sim.end_reason})")
+
+
+def fly(
+    world: WorldSpec,
+    policy: Policy,
+    control: caa.ControlParams,
+    time_limit_s: float = 300.0,
+    decision_hz: float = 10.0,
+    decision_latency_s: float = 0.0,
+    altitude_m: float = 2.0,
+    sim_config: SimConfig | None = None,
+    stop_window_s: float = 30.0,
+    stop_progress_m: float = 1.0,
+) -> FlightRecord:
+    """Fly ``policy`` through ``world`` for up to ``time_limit_s`` sim seconds.
+
+    ``decision_hz`` (Hz) sets the decision period; each decision uses the newest frame
+    (the camera runs at ``sim_config.camera.rate_hz``, 10 Hz by default). A policy with an
+    ``observe(truth)`` method (the privileged expert) gets the ground truth first.
+    """
+    if time_limit_s <= 0.0 or decision_hz <= 0.0 or decision_latency_s < 0.0:
+        raise ValueError("time_limit_s and decision_hz must be > 0, decision_latency_s >= 0")
+    config = sim_config or SimConfig()
+    observe = getattr(policy, "observe", None)
+    with SimCore(world, config) as sim:
+        take_off(sim, altitude_m)
+        t0 = sim.t_s
+        period = 1.0 / decision_hz
+        latency_steps = round(decision_latency_s / sim.dt_s)
+        state = caa.ControlState()
+        pending: deque[tuple[int, caa.VelocityCommand]] = deque()
+        progress: deque[tuple[float, float]] = deque([(0.0, 0.0)])
+        frame: Frame | None = sim.render()  # the first decision sees the world at t0
+        fresh, last_decision_t = True, -math.inf
+        truth = sim.last_truth
+        decisions, step, max_lat = 0, 0, 0.0
+        while not sim.done:
+            # Decide on a frame just captured (latency 0 = acts on the image of now), at
+            # most once per decision period.
+            t = sim.t_s - t0
+            if fresh and frame is not None and t - last_decision_t >= period - 1e-6:
+                last_decision_t = t
+                if observe is not None:
+                    observe(truth)
+                decision = policy.decide(to_camera_frame(frame))
+                state = caa.low_pass(state, decision.s, decision.p, control)
+                pending.append((step + latency_steps, caa.velocity_command(state, control)))
+                decisions += 1
+            while pending and pending[0][0] <= step:
+                cmd = pending.popleft()[1]
+                sim.vehicle.set_velocity_body(cmd.forward_m_s, 0.0, 0.0, cmd.yaw_rate_rad_s)
+            result = sim.step()
+            step += 1
+            truth = result.truth
+            fresh = result.frame is not None
+            frame = result.frame or frame
+            max_lat = max(max_lat, abs(truth.lateral_offset_m))
+            t = sim.t_s - t0
+            progress.append((t, truth.distance_m))
+            while progress[0][0] < t - stop_window_s:
+                progress.popleft()
+            if t >= time_limit_s - 1e-9:
+                sim.end_episode(END_TIME_LIMIT)
+            elif t >= stop_window_s and truth.distance_m - progress[0][1] < stop_progress_m:
+                sim.end_episode(END_STOPPED)
+        return FlightRecord(
+            seed=world.seed,
+            difficulty=world.difficulty,
+            policy=policy.name,
+            v_max_m_s=control.v_max_m_s,
+            distance_m=float(truth.distance_m),
+            end_reason=str(sim.end_reason),
+            duration_s=float(sim.t_s - t0),
+            decisions=decisions,
+            decision_latency_ms=1e3 * decision_latency_s,
+            max_abs_lateral_m=float(max_lat),
+        )
+
+
+def aggregate(records: list[FlightRecord]) -> dict:
+    """Mean / min / max distance (m) and end-reason counts over ``records``."""
+    if not records:
+        return {"flights": 0}
+    d = [r.distance_m for r in records]
+    reasons: dict[str, int] = {}
+    for r in records:
+        reasons[r.end_reason] = reasons.get(r.end_reason, 0) + 1
+    return {
+        "flights": len(records),
+        "distance_m": {"mean": sum(d) / len(d), "min": min(d), "max": max(d)},
+        "end_reasons": dict(sorted(reasons.items())),
+        "no_collision_share": sum(r.end_reason != "collision" for r in records) / len(records),
+        "mean_duration_s": sum(r.duration_s for r in records) / len(records),
+    }
