@@ -81,6 +81,12 @@ class NavNet(nn.Module):
         return torch.tanh(self.steer(h)).squeeze(1), self.collision(h).squeeze(1)
 
 
+def to_gray(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> (H, W) uint8 luma (OpenCV's BT.601 weights). The dataset
+    stores exactly this, so training and flight see the same grayscale."""
+    return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+
+
 def preprocess(rgb: np.ndarray, colour: str = "gray") -> np.ndarray:
     """An (H, W, 3) uint8 RGB image -> (C, 200, 200) float32 in [0, 1].
 
@@ -91,7 +97,7 @@ def preprocess(rgb: np.ndarray, colour: str = "gray") -> np.ndarray:
         raise ValueError(f"colour must be one of {sorted(COLOURS)}, got {colour!r}")
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ValueError(f"expected an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}")
-    img = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) if colour == "gray" else rgb
+    img = to_gray(rgb) if colour == "gray" else rgb
     if img.shape[:2] != (INPUT_SIZE, INPUT_SIZE):
         img = cv2.resize(img, (INPUT_SIZE, INPUT_SIZE), interpolation=cv2.INTER_AREA)
     x = img.astype(np.float32) * (1.0 / 255.0)

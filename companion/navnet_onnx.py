@@ -1,0 +1,119 @@
+"""NavNet for Jetson-class deployment: ONNX export and onnxruntime inference.
+
+The exported graph takes ``image`` (N, C, 200, 200) float32 in [0, 1] — the output of
+:func:`companion.navnet.preprocess` — and returns ``s`` (N,) in [-1, 1] and ``p`` (N,)
+in [0, 1] (the sigmoid is inside the graph, unlike the training model's logit). The batch
+size is dynamic. :func:`max_output_difference` checks the exported file against torch.
+
+    .venv/bin/python -m companion.navnet_onnx --colour gray --out out/nav/navnet_gray.onnx
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from companion.camera import CameraFrame
+from companion.navnet import COLOURS, NavNet, default_weights, load_navnet, preprocess
+from companion.policy import NavDecision
+
+OPSET = 18
+
+
+class _Deployed(nn.Module):
+    """The network as deployed: probabilities out, not logits."""
+
+    def __init__(self, model: NavNet) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        s, logit = self.model(x)
+        return s, torch.sigmoid(logit)
+
+
+def export_onnx(model: NavNet, path: str | Path) -> Path:
+    """Write ``model`` (eval mode) as an ONNX file with a dynamic batch axis."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model = model.eval()
+    example = torch.zeros(1, model.in_channels, 200, 200)
+    # The TorchScript exporter: deterministic, no extra dependencies at export time.
+    torch.onnx.export(
+        _Deployed(model),
+        (example,),
+        str(path),
+        input_names=["image"],
+        output_names=["s", "p"],
+        dynamic_axes={"image": {0: "batch"}, "s": {0: "batch"}, "p": {0: "batch"}},
+        opset_version=OPSET,
+        dynamo=False,
+    )
+    return path
+
+
+class OnnxNavNet:
+    """onnxruntime inference of an exported NavNet; also a Policy (``decide``).
+
+    ``threads`` caps onnxruntime's intra-op threads (None: its default)."""
+
+    def __init__(self, path: str | Path, colour: str = "gray", threads: int | None = None) -> None:
+        import onnxruntime as ort
+
+        if colour not in COLOURS:
+            raise ValueError(f"colour must be one of {sorted(COLOURS)}, got {colour!r}")
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"ONNX model not found: {path}")
+        opts = ort.SessionOptions()
+        if threads is not None:
+            opts.intra_op_num_threads = threads
+            opts.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        self.colour = colour
+        self.name = "navnet-onnx" if colour == "gray" else "navnet-rgb-onnx"
+
+    def run(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(s, p) arrays for a (N, C, 200, 200) float32 batch."""
+        s, p = self.session.run(["s", "p"], {"image": np.ascontiguousarray(x, np.float32)})
+        return s, p
+
+    def decide(self, frame: CameraFrame) -> NavDecision:
+        s, p = self.run(preprocess(frame.rgb, self.colour)[None])
+        return NavDecision(s=float(np.clip(s[0], -1, 1)), p=float(np.clip(p[0], 0, 1)))
+
+
+def max_output_difference(model: NavNet, onnx_path: str | Path, n: int = 8, seed: int = 0) -> dict:
+    """Largest |torch - onnxruntime| over ``n`` random inputs, for s and p."""
+    gen = torch.Generator().manual_seed(seed)
+    x = torch.rand(n, model.in_channels, 200, 200, generator=gen)
+    with torch.inference_mode():
+        s_t, logit = model.eval()(x)
+    colour = "gray" if model.in_channels == 1 else "rgb"
+    s_o, p_o = OnnxNavNet(onnx_path, colour).run(x.numpy())
+    return {
+        "s": float(np.max(np.abs(s_t.numpy() - s_o))),
+        "p": float(np.max(np.abs(torch.sigmoid(logit).numpy() - p_o))),
+        "inputs": n,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="export shipped NavNet weights to ONNX")
+    ap.add_argument("--colour", choices=sorted(COLOURS), default="gray")
+    ap.add_argument("--weights", default=None, help="weights file (default: shipped)")
+    ap.add_argument("--out", required=True, help="ONNX file to write")
+    args = ap.parse_args(argv)
+    model, _ = load_navnet(args.weights or default_weights(args.colour), COLOURS[args.colour])
+    path = export_onnx(model, args.out)
+    diff = max_output_difference(model, path)
+    print(f"wrote {path}; max |torch - onnxruntime|: s {diff['s']:.2e}, p {diff['p']:.2e}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
