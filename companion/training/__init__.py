@@ -1,0 +1,1 @@
+"""Training NavNet: the simulator-made dataset, the DroNet-style loss, metrics, benchmarks."""
