@@ -4,6 +4,9 @@ codrone demo        fly the full stack in SITL and write a summary
 codrone sitl        run the PyBullet SITL bridge (PX4-like autopilot over MAVLink)
 codrone companion   run the onboard companion (what the systemd unit starts)
 codrone bench sim   how fast the simulated-time core runs
+codrone bench nav   NavNet (gray) vs the RGB baseline: size, MACs, inference time
+codrone train       make the navigation dataset, train NavNet, evaluate it offline
+codrone eval        closed-loop flights in simulated time
 """
 
 from __future__ import annotations
@@ -89,6 +92,11 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--difficulty", default="medium")
     sim.set_defaults(func=_run_bench_sim)
+    nav = bench.add_parser("nav", help="NavNet gray vs RGB: parameters, MACs, inference time")
+    nav.add_argument("--runs", type=int, default=200, help="timed runs per figure")
+    nav.add_argument("--no-onnx", action="store_true", help="skip the onnxruntime timings")
+    nav.add_argument("--json", default=None, help="write the figures here")
+    nav.set_defaults(func=_run_bench_nav)
 
 
 def _run_bench_sim(args: argparse.Namespace) -> int:
@@ -96,6 +104,81 @@ def _run_bench_sim(args: argparse.Namespace) -> int:
 
     print(format_bench(bench_sim(args.seconds, seed=args.seed, difficulty=args.difficulty)))
     return 0
+
+
+def _run_bench_nav(args: argparse.Namespace) -> int:
+    import json
+
+    from companion.training.bench import bench_nav, format_bench_nav
+
+    result = bench_nav(runs=args.runs, onnx=not args.no_onnx)
+    print(format_bench_nav(result))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(result, fh, indent=2)
+    return 0
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="navigation dataset, NavNet training and offline metrics")
+    train = p.add_subparsers(dest="train", required=True)
+    ds = train.add_parser("dataset", help="record the simulator-made dataset (sharded npz)")
+    ds.set_defaults(func=_run_train_dataset)
+    fit = train.add_parser("navnet", help="train NavNet (gray) or the RGB baseline")
+    fit.set_defaults(func=_run_train_navnet)
+    ev = train.add_parser("evaluate", help="offline metrics of shipped models on a split")
+    ev.set_defaults(func=_run_train_evaluate)
+    ds.add_argument("--out", default="out/nav/data", help="dataset folder")
+    ds.add_argument("--seeds", default="0-55", help="world seeds: 0-55 or 1,2,3")
+    ds.add_argument("--frames-per-world", type=int, default=400)
+    ds.add_argument("--workers", type=int, default=2, help="recording processes")
+    fit.add_argument("--data", default="out/nav/data", help="dataset folder")
+    fit.add_argument("--colour", choices=("gray", "rgb"), default="gray")
+    fit.add_argument("--epochs", type=int, default=5)
+    fit.add_argument("--batch-size", type=int, default=64)
+    fit.add_argument("--lr", type=float, default=1e-3)
+    fit.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    fit.add_argument("--seed", type=int, default=0)
+    fit.add_argument("--out", default=None, help="weights file (default: out/nav/navnet_COLOUR.pt)")
+    fit.add_argument("--plot", default=None, help="loss/metric plot PNG (default: beside --out)")
+    ev.add_argument("--data", default="out/nav/data", help="dataset folder")
+    ev.add_argument("--split", default="test", choices=("train", "val", "test"))
+    ev.add_argument("--weights", nargs="*", default=None, help="weights files (default: shipped)")
+    ev.add_argument("--json", default=None, help="write the metrics here")
+
+
+def _run_train_dataset(args: argparse.Namespace) -> int:
+    from companion.training.dataset import run_dataset_cli
+
+    return run_dataset_cli(args)
+
+
+def _run_train_navnet(args: argparse.Namespace) -> int:
+    from companion.training.train import run_train_cli
+
+    return run_train_cli(args)
+
+
+def _run_train_evaluate(args: argparse.Namespace) -> int:
+    from companion.training.train import run_evaluate_cli
+
+    return run_evaluate_cli(args)
+
+
+def _add_eval(sub: argparse._SubParsersAction) -> None:
+    from codrone.eval_flights import add_eval_arguments
+
+    p = sub.add_parser("eval", help="closed-loop evaluations in simulated time")
+    ev = p.add_subparsers(dest="eval", required=True)
+    flights = ev.add_parser("flights", help="fly seeds per policy and speed; JSON records")
+    add_eval_arguments(flights)
+    flights.set_defaults(func=_run_eval_flights)
+
+
+def _run_eval_flights(args: argparse.Namespace) -> int:
+    from codrone.eval_flights import run_eval_cli
+
+    return run_eval_cli(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,6 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sitl(sub)
     _add_companion(sub)
     _add_bench(sub)
+    _add_train(sub)
+    _add_eval(sub)
     return parser
 
 

@@ -99,7 +99,24 @@ def _road_centroid(rgb: np.ndarray) -> float | None:
     return float((counts * np.arange(mask.shape[1])).sum() / counts.sum())
 
 
-POLICIES = {SimDepthSimplePolicy.name: SimDepthSimplePolicy}
+def _navnet_gray() -> Policy:
+    # Imported on demand: NavNet pulls in torch, which sim-only runs never need.
+    from companion.navnet import NavNetPolicy
+
+    return NavNetPolicy("gray")
+
+
+def _navnet_rgb() -> Policy:
+    from companion.navnet import NavNetPolicy
+
+    return NavNetPolicy("rgb")
+
+
+POLICIES = {
+    SimDepthSimplePolicy.name: SimDepthSimplePolicy,
+    "navnet": _navnet_gray,  # CoDrone's grayscale NavNet, shipped weights
+    "navnet-rgb": _navnet_rgb,  # the AdaDrone baseline: same network on RGB
+}
 
 
 def make_policy(name: str) -> Policy:
