@@ -12,6 +12,10 @@ The steering angle θ is turned into a yaw-rate setpoint ``yaw_rate = k_yaw · �
 clamped to ``max_yaw_rate``: the drone turns toward θ and the turn fades as the network
 sees the road straight ahead again (DroNet flies the same way). Sign convention: s > 0
 steers right, which is a positive (clockwise) yaw rate in MAVLink's body / NED frames.
+
+Lines 5–10 (:func:`caa`) refine the filtered speed with the edge's one-dimensional
+occupancy grid (:mod:`edge.degage`): the columns the command heads into, ``(s+1)/2·w ±
+ŵ/2``, at or over T_low halve the speed, over T_high stop the drone.
 """
 
 from __future__ import annotations
@@ -80,3 +84,69 @@ def velocity_command(state: ControlState, params: ControlParams) -> VelocityComm
     yaw_rate = params.yaw_rate_gain * state.theta_rad
     yaw_rate = min(max(yaw_rate, -params.max_yaw_rate_rad_s), params.max_yaw_rate_rad_s)
     return VelocityCommand(forward_m_s=state.v_m_s, yaw_rate_rad_s=yaw_rate)
+
+
+# -- Algorithm 2, lines 5-10: the occupancy window ------------------------------------
+
+
+@dataclass(frozen=True)
+class CaaParams:
+    """The occupancy check. ``drone_width_cols``: ŵ, the drone's width in occupancy columns
+    (20 of 200 ≈ 0.5 m frame plus margin at 2.5 m, 90° HFOV); ``t_low`` / ``t_high``:
+    the paper's T_Lrisk / T_Hrisk on occupancy values in [0, 1] (edge.degage's levels)."""
+
+    drone_width_cols: float = 20.0
+    t_low: float = 0.3
+    t_high: float = 0.7
+
+    def __post_init__(self) -> None:
+        if not self.drone_width_cols > 0.0:
+            raise ValueError(f"drone_width_cols must be positive, got {self.drone_width_cols}")
+        if not 0.0 <= self.t_low <= self.t_high <= 1.0:
+            raise ValueError(f"need 0 <= t_low <= t_high <= 1, got {self.t_low}, {self.t_high}")
+
+
+def occupancy_window(s: float, width: int, drone_width_cols: float) -> slice:
+    """Columns ``(s+1)/2·w ± ŵ/2`` (clipped to the grid, at least one column): where a
+    command of steering ``s`` ∈ [-1, 1] heads; s = -1 is the left image edge."""
+    centre = (s + 1.0) / 2.0 * width
+    lo = int(math.floor(centre - drone_width_cols / 2.0))
+    hi = int(math.ceil(centre + drone_width_cols / 2.0))
+    lo = min(max(lo, 0), width - 1)
+    return slice(lo, max(lo + 1, min(hi, width)))
+
+
+def window_risk(s: float, occupancy, params: CaaParams) -> float:
+    """The highest occupancy in the window the command heads into (the paper compares
+    "the window" with the thresholds; its maximum is the conservative reading)."""
+    cols = occupancy[occupancy_window(s, len(occupancy), params.drone_width_cols)]
+    risk = float(max(cols))
+    if not math.isfinite(risk):
+        raise ValueError("occupancy must be finite")
+    return risk
+
+
+def caa(
+    prev: ControlState,
+    s: float,
+    p: float,
+    occupancy,
+    control: ControlParams,
+    params: CaaParams | None = None,
+) -> ControlState:
+    """Algorithm 2. The low-pass filter (lines 3-4), then, given an occupancy grid
+    (a sequence of W values in [0, 1], column 0 = left): window risk ≥ t_low halves the
+    speed (v' ← α v'), > t_high stops (v' ← 0). θ is not changed. With ``occupancy``
+    None this is exactly :func:`low_pass`. The adjusted v' is the filter's next v_{t-1}.
+    """
+    state = low_pass(prev, s, p, control)
+    if occupancy is None or len(occupancy) == 0:
+        return state
+    prm = params or CaaParams()
+    risk = window_risk(_checked("s", s, -1.0, 1.0), occupancy, prm)
+    v = state.v_m_s
+    if risk >= prm.t_low:
+        if risk > prm.t_high:
+            v = 0.0
+        v = control.alpha * v
+    return ControlState(v_m_s=v, theta_rad=state.theta_rad)

@@ -1,0 +1,52 @@
+"""QoN (Eq. 2) and its direction mapping g."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from companion.caa import occupancy_window
+from sitl_bridge.qon import QonMeter, direction_column, direction_depth, qon
+
+
+def scene(obstacle_cols: slice, dist: float) -> np.ndarray:
+    d = np.full((200, 200), 50.0, np.float32)
+    d[80:120, obstacle_cols] = dist
+    return d
+
+
+@given(s=st.floats(-1.0, 1.0), w=st.integers(1, 500))
+def test_g_is_in_range_and_inside_the_caa_window(s, w):
+    col = direction_column(s, w)
+    assert 0 <= col < w
+    win = occupancy_window(s, w, 2.0)
+    assert win.start <= col <= max(win.start, win.stop - 1) + 1
+
+
+@given(a=st.floats(-1.0, 1.0), b=st.floats(-1.0, 1.0))
+def test_g_is_monotonic(a, b):
+    lo, hi = min(a, b), max(a, b)
+    assert direction_column(lo, 200) <= direction_column(hi, 200)
+
+
+def test_commanded_direction_reads_the_obstacle_there():
+    depth = scene(slice(0, 50), 1.0)  # obstacle on the left quarter
+    assert direction_depth(depth, -0.9) == pytest.approx(1.0)
+    assert direction_depth(depth, 0.5) == pytest.approx(50.0)
+
+
+def test_qon_share():
+    assert qon([5.0, 1.0, 3.0, 2.9], eps_m=3.0) == pytest.approx(0.5)
+    assert math.isnan(qon([]))
+    meter = QonMeter(eps_m=3.0)
+    depth = scene(slice(0, 50), 1.0)
+    meter.add(depth, -0.9)
+    meter.add(depth, 0.0)
+    assert meter.value == pytest.approx(0.5)
+
+
+def test_non_finite_steering_raises():
+    with pytest.raises(ValueError):
+        direction_column(math.nan, 200)
