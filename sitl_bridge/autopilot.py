@@ -13,48 +13,20 @@ from __future__ import annotations
 
 import logging
 import math
-from collections import deque
-from dataclasses import dataclass, fields
 
 import numpy as np
 
-from sitl_bridge import px4
+from sitl_bridge import px4, px4_params
+from sitl_bridge.mode_targets import engage_mode, fly_setpoint
 from sitl_bridge.px4 import FlightMode, LandedState, MavCmd, MavResult, MavState
-from sitl_bridge.vehicle import QuadrotorModel, wrap_pi
+from sitl_bridge.px4_params import Px4Config
+from sitl_bridge.setpoint_monitor import SetpointMonitor, SetpointStats
+from sitl_bridge.vehicle import QuadrotorModel
+
+# Px4Config and SetpointStats live in their own modules and are re-exported from here.
+__all__ = ["Px4Config", "Px4Emulator", "SetpointStats"]
 
 logger = logging.getLogger(__name__)
-
-# PX4 parameters exposed over the MAVLink parameter protocol; the rest are INT32.
-_INT_PARAMS = {"COM_OBL_RC_ACT"}
-
-
-@dataclass
-class Px4Config:
-    """Emulated PX4 parameters; field names are PX4's parameter names (SI units)."""
-
-    MIS_TAKEOFF_ALT: float = 2.5  # m above home, used when NAV_TAKEOFF's param7 is NaN
-    COM_OF_LOSS_T: float = 1.0  # s without setpoints in OFFBOARD before the failsafe
-    # Offboard-loss action: 4 = Land; every other value holds position (0 "Position"
-    # falls back to Hold in PX4 when no RC is present, which is always the case here).
-    COM_OBL_RC_ACT: int = 0
-    COM_DISARM_LAND: float = 2.0  # s landed before auto-disarm; <= 0 disables
-    COM_DISARM_PRFLT: float = 10.0  # s armed without taking off before disarm; <= 0 off
-    MPC_LAND_SPEED: float = 0.7  # m/s descent in Land
-    # Emulator-only knobs (not PX4 parameters, hence lowercase).
-    offboard_warmup_s: float = 1.0  # stream needed before OFFBOARD is accepted
-    offboard_min_rate_hz: float = 2.0  # slower than this is not a stream
-    ekf_ready_s: float = 1.0  # sim time after boot until home and position are valid
-    takeoff_tolerance_m: float = 0.15
-
-
-@dataclass(frozen=True)
-class SetpointStats:
-    received: int
-    ignored: int
-    in_offboard: int
-    rate_hz: float  # setpoints received in OFFBOARD per second spent in OFFBOARD
-    gap_p99_s: float  # 99th percentile of gaps between setpoints received in OFFBOARD
-    gap_max_s: float
 
 
 def _nan_to(value: float, default: float) -> float:
@@ -87,14 +59,7 @@ class Px4Emulator:
         self._now = boot_s
         self._takeoff_alt_m = self.config.MIS_TAKEOFF_ALT
         self._setpoint: px4.PositionTarget | None = None
-        self._recent_sp = deque(maxlen=256)  # receive times, for stream checks
-        self._last_sp_s: float | None = None
-        self._sp_count = 0
-        self._off_sp_count = 0
-        self._off_gaps: list[float] = []
-        self._last_off_sp_s: float | None = None
-        self._offboard_entered_s: float | None = None
-        self._offboard_time_s = 0.0
+        self._stream = SetpointMonitor()  # receive times, for stream checks and stats
         self._armed_s: float | None = None
         self._took_off = False
         self._landed_since: float | None = None
@@ -132,38 +97,26 @@ class Px4Emulator:
 
     def offboard_time_s(self, now_s: float | None = None) -> float:
         """Simulated seconds spent in OFFBOARD so far."""
-        total = self._offboard_time_s
-        if self._offboard_entered_s is not None:
-            total += (self._now if now_s is None else now_s) - self._offboard_entered_s
-        return total
+        return self._stream.offboard_time_s(self._now if now_s is None else now_s)
 
     def setpoint_stats(self, now_s: float | None = None) -> SetpointStats:
-        gaps = np.asarray(self._off_gaps, dtype=float)
-        t_off = self.offboard_time_s(now_s)
-        return SetpointStats(
-            received=self._sp_count,
-            ignored=self.unsupported_setpoints,
-            in_offboard=self._off_sp_count,
-            rate_hz=self._off_sp_count / t_off if t_off > 0.0 else 0.0,
-            gap_p99_s=float(np.percentile(gaps, 99)) if gaps.size else 0.0,
-            gap_max_s=float(gaps.max()) if gaps.size else 0.0,
-        )
+        now = self._now if now_s is None else now_s
+        return self._stream.stats(now, ignored=self.unsupported_setpoints)
 
     # -- parameters ---------------------------------------------------------------------
     def param_names(self) -> list[str]:
-        return [f.name for f in fields(self.config) if f.name.isupper()]
+        return px4_params.param_names(self.config)
 
     def get_param(self, name: str) -> float | int | None:
-        return getattr(self.config, name) if name in self.param_names() else None
+        return px4_params.get_param(self.config, name)
 
     def param_is_int(self, name: str) -> bool:
-        return name in _INT_PARAMS
+        return px4_params.param_is_int(name)
 
     def set_param(self, name: str, value: float) -> bool:
         """Set a PX4 parameter; False for unknown names or non-finite values."""
-        if name not in self.param_names() or not math.isfinite(value):
+        if not px4_params.set_param(self.config, name, value):
             return False
-        setattr(self.config, name, int(value) if name in _INT_PARAMS else float(value))
         logger.info("param %s set to %s", name, getattr(self.config, name))
         return True
 
@@ -264,19 +217,9 @@ class Px4Emulator:
 
     # -- setpoints ----------------------------------------------------------------------
     def handle_setpoint(
-        self,
-        coordinate_frame: int,
-        type_mask: int,
-        x: float,
-        y: float,
-        z: float,
-        vx: float,
-        vy: float,
-        vz: float,
-        yaw: float,
-        yaw_rate: float,
-        now_s: float,
-    ) -> bool:
+        self, coordinate_frame: int, type_mask: int, x: float, y: float, z: float,
+        vx: float, vy: float, vz: float, yaw: float, yaw_rate: float, now_s: float,
+    ) -> bool:  # fmt: skip
         """A SET_POSITION_TARGET_LOCAL_NED; True if understood (and recorded).
 
         Understood: position (+ optional yaw) in LOCAL_NED, velocity (+ optional yaw
@@ -290,56 +233,17 @@ class Px4Emulator:
             self.unsupported_setpoints += 1
             logger.debug("setpoint frame %d mask 0x%04x ignored", coordinate_frame, type_mask)
             return False
-        self._record_setpoint(now_s)
+        self._stream.record(now_s, in_offboard=self.mode is FlightMode.OFFBOARD)
         self._setpoint = sp
         if self.mode is FlightMode.OFFBOARD and self.armed:
-            self._apply_setpoint()
+            fly_setpoint(self.vehicle, self._setpoint)
         return True
-
-    def _record_setpoint(self, now_s: float) -> None:
-        self._sp_count += 1
-        self._recent_sp.append(now_s)
-        self._last_sp_s = now_s
-        if self.mode is FlightMode.OFFBOARD:
-            self._off_sp_count += 1
-            if self._last_off_sp_s is not None:
-                self._off_gaps.append(now_s - self._last_off_sp_s)
-            self._last_off_sp_s = now_s
 
     def setpoint_stream_ok(self, now_s: float) -> bool:
         """True when setpoints have arrived faster than ``offboard_min_rate_hz`` for the
         last ``offboard_warmup_s`` (PX4 wants a >2 Hz stream before OFFBOARD)."""
-        max_gap = 1.0 / self.config.offboard_min_rate_hz
-        if not self._recent_sp or now_s - self._recent_sp[-1] >= max_gap:
-            return False
-        later = self._recent_sp[-1]
-        for t in reversed(self._recent_sp):
-            if later - t >= max_gap:
-                return False  # a hole in the stream inside the warm-up window
-            if now_s - t >= self.config.offboard_warmup_s - 1e-9:
-                return True
-            later = t
-        return False
-
-    def _apply_setpoint(self) -> None:
-        sp, veh = self._setpoint, self.vehicle
-        if sp is None:
-            veh.hold()
-            return
-        if sp.kind == "position":
-            veh.set_position(*sp.values, sp.yaw)
-            return
-        yaw_rate = sp.yaw_rate
-        if sp.yaw is not None:
-            yaw_rate = veh.params.yaw_gain * wrap_pi(sp.yaw - veh.state.yaw_rad)
-        if sp.kind == "velocity_body":
-            veh.set_velocity_body(*sp.values, yaw_rate)
-            return
-        # A local-frame velocity is re-rotated into the body frame at every update,
-        # because the model only tracks body-frame velocities.
-        vn, ve, vd = sp.values
-        c, s = math.cos(veh.state.yaw_rad), math.sin(veh.state.yaw_rad)
-        veh.set_velocity_body(c * vn + s * ve, -s * vn + c * ve, vd, yaw_rate)
+        cfg = self.config
+        return self._stream.stream_ok(now_s, cfg.offboard_min_rate_hz, cfg.offboard_warmup_s)
 
     # -- the commander loop -------------------------------------------------------------
     def update(self, now_s: float) -> None:
@@ -352,11 +256,11 @@ class Px4Emulator:
         if not self.armed:
             return
         if self.mode is FlightMode.OFFBOARD:
-            last = self._last_sp_s if self._last_sp_s is not None else -math.inf
+            last = self._stream.last_s if self._stream.last_s is not None else -math.inf
             if now_s - last >= self.config.COM_OF_LOSS_T:
                 self._offboard_lost(now_s)
             elif self._setpoint is not None and self._setpoint.kind != "position":
-                self._apply_setpoint()  # keeps local-frame velocity and yaw targets fresh
+                fly_setpoint(self.vehicle, self._setpoint)  # keeps NED velocity/yaw fresh
         if self.mode is FlightMode.TAKEOFF:
             target_z = self._home_z() - self._takeoff_alt_m
             if st.position_ned[2] <= target_z + self.config.takeoff_tolerance_m:
@@ -391,7 +295,7 @@ class Px4Emulator:
         action = FlightMode.LAND if self.config.COM_OBL_RC_ACT == 4 else FlightMode.HOLD
         logger.warning(
             "offboard lost: no setpoint for %.2f s, switching to %s",
-            now_s - (self._last_sp_s or 0.0),
+            now_s - (self._stream.last_s or 0.0),
             action.name,
         )
         self._set_mode(action, now_s)
@@ -415,34 +319,22 @@ class Px4Emulator:
     def _set_mode(self, mode: FlightMode, now_s: float) -> None:
         if mode is self.mode:
             return
-        if self.mode is FlightMode.OFFBOARD and self._offboard_entered_s is not None:
-            self._offboard_time_s += now_s - self._offboard_entered_s
-            self._offboard_entered_s = None
+        if self.mode is FlightMode.OFFBOARD:
+            self._stream.offboard_left(now_s)
         logger.info("mode %s -> %s", self.mode.name, mode.name)
         self.mode = mode
         if mode is FlightMode.OFFBOARD:
-            self._offboard_entered_s = now_s
-            self._last_off_sp_s = None
+            self._stream.offboard_entered(now_s)
             if self.first_offboard_s is None:
                 self.first_offboard_s = now_s
         self._engage_mode()
 
     def _engage_mode(self) -> None:
         """Give the vehicle the target that the current mode flies."""
-        veh, st = self.vehicle, self.vehicle.state
-        if not self.armed:
-            veh.idle()
-        elif self.mode is FlightMode.OFFBOARD:
-            self._apply_setpoint()
-        elif self.mode is FlightMode.TAKEOFF:
-            n, e, _ = st.position_ned
-            veh.set_position(n, e, self._home_z() - self._takeoff_alt_m, st.yaw_rad)
-        elif self.mode is FlightMode.LAND:
-            veh.set_velocity_body(0.0, 0.0, self.config.MPC_LAND_SPEED, 0.0)
-        elif st.on_ground:
-            veh.idle()  # Hold on the ground: motors at idle, nothing to fly
-        else:
-            veh.hold()
+        engage_mode(
+            self.vehicle, self.mode, self.armed, self._setpoint,
+            self._home_z() - self._takeoff_alt_m, self.config.MPC_LAND_SPEED,
+        )  # fmt: skip
 
     def _arm(self, now_s: float) -> None:
         self.armed = True

@@ -7,6 +7,9 @@ behaviour is :class:`~sitl_bridge.autopilot.Px4Emulator`'s; this module only tra
 Input is never trusted: malformed datagrams, CRC errors, unknown ids and messages for
 other targets are counted in :attr:`MavlinkEndpoint.stats` and dropped, never raised.
 Times are simulated seconds; ``time_boot_ms`` is the simulation clock.
+
+The endpoint owns the transport, parsing, dispatch, commands, parameters and the stream
+schedule; what each telemetry message says is :mod:`sitl_bridge.mavlink_telemetry`'s.
 """
 
 from __future__ import annotations
@@ -22,34 +25,15 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.autopilot import Px4Emulator
+from sitl_bridge.mavlink_telemetry import EARTH_RADIUS_M, TelemetryBuilder
 from sitl_bridge.px4 import MavCmd, MavResult
+
+# EARTH_RADIUS_M is re-exported: it lived here before the telemetry builders moved out.
+__all__ = ["DEFAULT_INTERVALS_S", "EARTH_RADIUS_M", "EndpointConfig", "MavlinkEndpoint"]
 
 logger = logging.getLogger(__name__)
 
-EARTH_RADIUS_M = 6378137.0
 _MAX_DATAGRAM = 65535
-_SENSORS = (
-    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
-    | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-    | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-    | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-    | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    | mavlink.MAV_SYS_STATUS_AHRS
-    | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-)
-_CAPABILITIES = (
-    mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-)
 # Default stream intervals in seconds (sim time); PX4's onboard-link rates, roughly.
 DEFAULT_INTERVALS_S: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -65,8 +49,6 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
 }
 # Producible on request only (REQUEST_MESSAGE), not streamed by default.
 _ON_REQUEST = {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
-# PX4 v1.14.0, official release, as AUTOPILOT_VERSION encodes it.
-_FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
 
 
 @dataclass
@@ -111,6 +93,9 @@ class MavlinkEndpoint:
         self.sock.setblocking(False)
         self._writer = _UdpWriter(self.sock, (cfg.host, cfg.port), self.stats)
         self.mav = mavlink.MAVLink(self._writer, cfg.system_id, cfg.component_id)
+        self.telemetry = TelemetryBuilder(
+            emulator, self.mav, cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m
+        )
         self.intervals_s = dict(DEFAULT_INTERVALS_S)
         self._next_due: dict[int, float] = {}
         self._handlers = {
@@ -328,131 +313,6 @@ class MavlinkEndpoint:
                 self._next_due[mid] = nxt if nxt > now_s else now_s + interval
 
     def _send_message(self, mid: int, now_s: float) -> None:
-        builder = _BUILDERS.get(mid)
-        msg = builder(self, now_s) if builder is not None else None
+        msg = self.telemetry.build(mid, now_s)
         if msg is not None:
             self.mav.send(msg)
-
-    # -- telemetry builders: vehicle state -> MAVLink messages ---------------------------
-    def _geodetic(self) -> tuple[int, int, float]:
-        """(lat degE7, lon degE7, alt m AMSL) of the vehicle, flat-earth around home."""
-        cfg = self.config
-        n, e, d = self.emulator.vehicle.state.position_ned
-        lat = cfg.home_lat_deg + math.degrees(n / EARTH_RADIUS_M)
-        lon = cfg.home_lon_deg + math.degrees(
-            e / (EARTH_RADIUS_M * math.cos(math.radians(cfg.home_lat_deg)))
-        )
-        return round(lat * 1e7), round(lon * 1e7), cfg.home_alt_m - float(d)
-
-    def _heartbeat(self, now_s: float) -> Any:
-        em = self.emulator
-        return self.mav.heartbeat_encode(
-            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-            em.base_mode, em.custom_mode, int(em.system_status),
-        )  # fmt: skip
-
-    def _sys_status(self, now_s: float) -> Any:
-        em = self.emulator
-        health = _SENSORS if em.sensors_healthy else 0
-        present = _SENSORS | mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        if em.ready:  # PX4 sets the pre-arm bit's health when the checks pass
-            health |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        return self.mav.sys_status_encode(
-            present, present, health, 250, 16200, 500, 90, 0, 0, 0, 0, 0, 0
-        )
-
-    def _attitude(self, now_s: float) -> Any:
-        st = self.emulator.vehicle.state
-        roll, pitch = st.roll_pitch()
-        return self.mav.attitude_encode(
-            _boot_ms(now_s), roll, pitch, st.yaw_rad, 0.0, 0.0, st.yaw_rate_rad_s
-        )
-
-    def _local_position(self, now_s: float) -> Any:
-        st = self.emulator.vehicle.state
-        return self.mav.local_position_ned_encode(
-            _boot_ms(now_s), *map(float, st.position_ned), *map(float, st.velocity_ned)
-        )
-
-    def _global_position(self, now_s: float) -> Any:
-        st = self.emulator.vehicle.state
-        lat, lon, alt = self._geodetic()
-        rel = alt - self.config.home_alt_m - self._home_height()
-        vn, ve, vd = (round(v * 100) for v in st.velocity_ned)
-        hdg = round(math.degrees(st.yaw_rad) * 100) % 36000
-        return self.mav.global_position_int_encode(
-            _boot_ms(now_s), lat, lon, round(alt * 1000), round(rel * 1000), vn, ve, vd, hdg
-        )
-
-    def _home_height(self) -> float:
-        home = self.emulator.home_ned
-        return 0.0 if home is None else -float(home[2])
-
-    def _home_position(self, now_s: float) -> Any:
-        home = self.emulator.home_ned
-        if home is None:
-            return None
-        cfg = self.config
-        lat = cfg.home_lat_deg + math.degrees(home[0] / EARTH_RADIUS_M)
-        lon = cfg.home_lon_deg + math.degrees(
-            home[1] / (EARTH_RADIUS_M * math.cos(math.radians(cfg.home_lat_deg)))
-        )
-        alt_mm = round((cfg.home_alt_m - float(home[2])) * 1000)
-        x, y, z = map(float, home)
-        return self.mav.home_position_encode(
-            round(lat * 1e7), round(lon * 1e7), alt_mm, x, y, z, [1.0, 0.0, 0.0, 0.0],
-            0.0, 0.0, 0.0, int(now_s * 1e6),
-        )  # fmt: skip
-
-    def _extended_sys_state(self, now_s: float) -> Any:
-        return self.mav.extended_sys_state_encode(
-            mavlink.MAV_VTOL_STATE_UNDEFINED, int(self.emulator.landed_state)
-        )
-
-    def _gps_raw(self, now_s: float) -> Any:
-        st = self.emulator.vehicle.state
-        lat, lon, alt = self._geodetic()
-        speed = math.hypot(st.velocity_ned[0], st.velocity_ned[1])
-        cog = round(math.degrees(math.atan2(st.velocity_ned[1], st.velocity_ned[0])) * 100)
-        return self.mav.gps_raw_int_encode(
-            int(now_s * 1e6), mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, round(alt * 1000),
-            80, 120, round(speed * 100), cog % 36000, 12,
-        )  # fmt: skip
-
-    def _altitude(self, now_s: float) -> Any:
-        _, _, amsl = self._geodetic()
-        local = -float(self.emulator.vehicle.state.position_ned[2])
-        rel = local - self._home_height()
-        return self.mav.altitude_encode(int(now_s * 1e6), amsl, amsl, local, rel, math.nan, rel)
-
-    def _battery(self, now_s: float) -> Any:
-        cells = [4050] * 4 + [65535] * 6  # a 4S pack; unused cells are UINT16_MAX
-        return self.mav.battery_status_encode(
-            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767,
-            cells, 500, -1, -1, 90,
-        )  # fmt: skip
-
-    def _autopilot_version(self, now_s: float) -> Any:
-        return self.mav.autopilot_version_encode(
-            _CAPABILITIES, _FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-            0, 0, 1,
-        )  # fmt: skip
-
-
-def _boot_ms(now_s: float) -> int:
-    return int(now_s * 1000.0) & 0xFFFFFFFF
-
-
-_BUILDERS = {
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT: MavlinkEndpoint._heartbeat,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: MavlinkEndpoint._sys_status,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: MavlinkEndpoint._attitude,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: MavlinkEndpoint._local_position,
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: MavlinkEndpoint._global_position,
-    mavlink.MAVLINK_MSG_ID_HOME_POSITION: MavlinkEndpoint._home_position,
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: MavlinkEndpoint._extended_sys_state,
-    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: MavlinkEndpoint._gps_raw,
-    mavlink.MAVLINK_MSG_ID_ALTITUDE: MavlinkEndpoint._altitude,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: MavlinkEndpoint._battery,
-    mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: MavlinkEndpoint._autopilot_version,
-}
