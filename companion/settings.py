@@ -15,9 +15,12 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 ENV_PREFIX = "CODRONE_"
+T = TypeVar("T")
+OFFLOAD_RULES = ("onboard", "edge", "edge+depth")
+JPEG_QUALITIES = (95, 80, 60)
 
 
 class SettingsError(ValueError):
@@ -53,6 +56,17 @@ class CompanionSettings:
     autostart: bool = False
     flight_duration_s: float = 0.0  # 0: fly until stopped
     decision_log: str = ""  # JSON-lines path; empty: no log
+    # Offloading to the edge (docs/edge.md). offload: "onboard" (never), "edge" (grayscale
+    # JPEG, navigation only) or "edge+depth" (RGB JPEG, depth + DEGAGE + CAA on the edge).
+    offload: str = "onboard"
+    edge_url: str = "http://127.0.0.1:8600"
+    edge_token: str = ""  # bearer token; CODRONE_EDGE_TOKEN keeps it out of files
+    jpeg_quality: int = 95  # 95, 80 or 60 (the paper's compression choices)
+    edge_deadline_s: float = 0.0  # per request; 0: 0.8 × the decision period
+    # Link shaping (emulation only): a Pensieve/HSDPA trace file, "synthetic[:SEED]", or
+    # "" for no shaping; rtt_ms is added to every exchange.
+    link_trace: str = ""
+    rtt_ms: float = 40.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -75,13 +89,15 @@ class CompanionSettings:
             raise SettingsError(f"component_id must be 1..255, got {self.component_id}")
         if self.flight_duration_s < 0:
             raise SettingsError("flight_duration_s must be >= 0")
+        if self.offload not in OFFLOAD_RULES:
+            raise SettingsError(f"offload must be one of {OFFLOAD_RULES}, got {self.offload!r}")
+        if self.jpeg_quality not in JPEG_QUALITIES:
+            raise SettingsError(f"jpeg_quality must be one of {JPEG_QUALITIES}")
+        if self.edge_deadline_s < 0 or self.rtt_ms < 0:
+            raise SettingsError("edge_deadline_s and rtt_ms must be >= 0")
 
 
-_FIELDS = {f.name: f for f in fields(CompanionSettings)}
-
-
-def _coerce(name: str, value: Any, source: str) -> Any:
-    kind = _FIELDS[name].type
+def _coerce(kind: str, name: str, value: Any, source: str) -> Any:
     try:
         if kind == "bool":
             if isinstance(value, bool):
@@ -106,15 +122,17 @@ def _coerce(name: str, value: Any, source: str) -> Any:
         raise SettingsError(f"{source}: {name} expects {kind}, got {value!r}") from None
 
 
-def _apply(values: dict[str, Any], layer: Mapping[str, Any], source: str) -> None:
+def _apply(
+    kinds: Mapping[str, str], values: dict[str, Any], layer: Mapping[str, Any], source: str
+) -> None:
     for key, value in layer.items():
         name = key.replace("-", "_")
-        if name not in _FIELDS:
+        if name not in kinds:
             raise SettingsError(f"{source}: unknown setting {key!r}")
-        values[name] = _coerce(name, value, source)
+        values[name] = _coerce(kinds[name], name, value, source)
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def _read_toml(path: Path, section: str) -> dict[str, Any]:
     try:
         with path.open("rb") as fh:
             data = tomllib.load(fh)
@@ -122,11 +140,49 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise SettingsError(f"cannot read config file {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SettingsError(f"{path}: not valid TOML: {exc}") from None
-    # Accept either a flat file or one with a [companion] table.
-    section = data.get("companion", data)
-    if not isinstance(section, dict):
-        raise SettingsError(f"{path}: [companion] must be a table")
-    return section
+    # Accept either a flat file or one with a [section] table.
+    table = data.get(section, data)
+    if not isinstance(table, dict):
+        raise SettingsError(f"{path}: [{section}] must be a table")
+    return table
+
+
+def load_layered(
+    cls: type[T],
+    section: str,
+    env_prefix: str,
+    config_path: str | Path | None = None,
+    environ: Mapping[str, str] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> T:
+    """Any flat settings dataclass (fields of type bool / int / float / str) from the
+    layers: defaults → TOML file (flat or ``[section]``) → ``FILE.d/*.toml`` →
+    ``<env_prefix><NAME>`` environment variables → ``overrides`` (None values skipped).
+    Raises SettingsError naming the bad value and its layer."""
+    kinds = {f.name: str(f.type) for f in fields(cls)}  # type: ignore[arg-type]
+    values: dict[str, Any] = {}
+    if config_path:
+        path = Path(config_path)
+        _apply(kinds, values, _read_toml(path, section), str(path))
+        dropins = path.with_name(path.name + ".d")
+        if dropins.is_dir():
+            for extra in sorted(dropins.glob("*.toml")):
+                _apply(kinds, values, _read_toml(extra, section), str(extra))
+    environ = os.environ if environ is None else environ
+    env_layer = {
+        key[len(env_prefix) :].lower(): value
+        for key, value in environ.items()
+        if key.startswith(env_prefix) and key[len(env_prefix) :].lower() in kinds
+    }
+    _apply(kinds, values, env_layer, "environment")
+    if overrides:
+        _apply(kinds, values, {k: v for k, v in overrides.items() if v is not None}, "command line")
+    try:
+        return dataclasses.replace(cls(), **values)  # type: ignore[type-var]
+    except SettingsError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise SettingsError(str(exc)) from None
 
 
 def load_settings(
@@ -135,26 +191,4 @@ def load_settings(
     overrides: Mapping[str, Any] | None = None,
 ) -> CompanionSettings:
     """Build the settings from every layer. Raises SettingsError naming the bad value."""
-    values: dict[str, Any] = {}
-    if config_path:
-        path = Path(config_path)
-        _apply(values, _read_toml(path), str(path))
-        dropins = path.with_name(path.name + ".d")
-        if dropins.is_dir():
-            for extra in sorted(dropins.glob("*.toml")):
-                _apply(values, _read_toml(extra), str(extra))
-    environ = os.environ if environ is None else environ
-    env_layer = {
-        key[len(ENV_PREFIX) :].lower(): value
-        for key, value in environ.items()
-        if key.startswith(ENV_PREFIX) and key[len(ENV_PREFIX) :].lower() in _FIELDS
-    }
-    _apply(values, env_layer, "environment")
-    if overrides:
-        _apply(values, {k: v for k, v in overrides.items() if v is not None}, "command line")
-    try:
-        return dataclasses.replace(CompanionSettings(), **values)
-    except SettingsError:
-        raise
-    except (TypeError, ValueError) as exc:
-        raise SettingsError(str(exc)) from None
+    return load_layered(CompanionSettings, "companion", ENV_PREFIX, config_path, environ, overrides)

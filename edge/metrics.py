@@ -1,0 +1,50 @@
+"""Prometheus metrics of the edge service, on a registry of its own (one per app, so
+several apps in one process — the tests, the bench — never collide)."""
+
+from __future__ import annotations
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+from prometheus_client.exposition import CONTENT_TYPE_LATEST
+
+# Seconds; from sub-millisecond decodes to multi-second overloads.
+_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0)
+
+
+class EdgeMetrics:
+    def __init__(self) -> None:
+        self.registry = CollectorRegistry()
+        self.requests = Counter(
+            "codrone_edge_requests", "Requests by route and outcome", ["route", "outcome"],
+            registry=self.registry,
+        )  # fmt: skip
+        self.stage_seconds = Histogram(
+            "codrone_edge_stage_seconds", "Server-side time per stage", ["stage"],
+            buckets=_BUCKETS, registry=self.registry,
+        )  # fmt: skip
+        self.in_flight = Gauge(
+            "codrone_edge_in_flight", "Navigate requests being processed", registry=self.registry
+        )
+        self.batch_size = Histogram(
+            "codrone_edge_batch_size", "Requests per model batch",
+            buckets=(1, 2, 4, 8, 16, 32, 64), registry=self.registry,
+        )  # fmt: skip
+        self.batch_seconds = Histogram(
+            "codrone_edge_batch_seconds", "Model time per batch", buckets=_BUCKETS,
+            registry=self.registry,
+        )  # fmt: skip
+
+    def outcome(self, route: str, outcome: str) -> None:
+        # Unknown paths collapse to one label: a scanner must not grow the label set.
+        known = route if route in ("/v1/navigate", "/healthz", "/readyz", "/metrics") else "other"
+        self.requests.labels(known, outcome).inc()
+
+    def observe_stages(self, timings_ms: dict[str, float]) -> None:
+        for stage, ms in timings_ms.items():
+            self.stage_seconds.labels(stage).observe(ms / 1e3)
+
+    def observe_batch(self, size: int, seconds: float) -> None:
+        self.batch_size.observe(size)
+        self.batch_seconds.observe(seconds)
+
+    def render(self) -> tuple[bytes, str]:
+        return generate_latest(self.registry), CONTENT_TYPE_LATEST

@@ -1,0 +1,144 @@
+"""The edge's compute: a batch of decoded frames → NavNet (s, p) [+ depth → DEGAGE → CAA].
+
+Synchronous and thread-confined: the service runs :meth:`EdgeNavigator.run_batch` in one
+worker thread, so the models and the per-drone memory are touched by that thread only.
+NavNet runs once over the whole batch; the depth model runs once over the frames that
+asked for depth. Per-drone memory (DEGAGE's previous obstacle areas and CAA's filter
+state) lives in an LRU table, forgotten after ``ttl_s`` of silence.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.caa import CaaParams, ControlParams, ControlState, caa, velocity_command, window_risk
+from edge.degage import DegageParams, DegageState, degage
+from edge.depth.base import DepthBackend
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class NavJob:
+    """One request: ``image`` (H, W) gray or (H, W, 3) RGB uint8; ``t_frame_s`` the
+    drone's capture time; ``prev`` the drone's own filter state, if it sent one."""
+
+    drone: str
+    t_frame_s: float
+    image: np.ndarray
+    want_depth: bool
+    prev: ControlState | None = None
+
+
+@dataclass
+class NavResult:
+    s: float
+    p: float
+    occupancy: np.ndarray | None
+    command: dict[str, float]
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    batch_size: int = 1
+
+
+@dataclass
+class _DroneMemory:
+    degage: DegageState | None = None
+    control: ControlState = field(default_factory=ControlState)
+    t_frame_s: float = -math.inf
+    seen_s: float = 0.0
+
+
+class EdgeNavigator:
+    """NavNet model (``companion.navnet.NavNet``, grayscale), optional depth backend."""
+
+    def __init__(
+        self,
+        navnet,
+        depth: DepthBackend | None,
+        control: ControlParams,
+        caa_params: CaaParams,
+        degage_params: DegageParams,
+        ttl_s: float = 60.0,
+        max_drones: int = 256,
+    ) -> None:
+        self.navnet, self.depth = navnet, depth
+        self.control, self.caa_params, self.degage_params = control, caa_params, degage_params
+        self.ttl_s, self.max_drones = ttl_s, max_drones
+        self._memory: OrderedDict[str, _DroneMemory] = OrderedDict()
+
+    def _memory_for(self, drone: str, now: float) -> _DroneMemory:
+        for key in [k for k, m in self._memory.items() if now - m.seen_s > self.ttl_s]:
+            del self._memory[key]
+        mem = self._memory.pop(drone, None) or _DroneMemory()
+        mem.seen_s = now
+        self._memory[drone] = mem
+        while len(self._memory) > self.max_drones:
+            self._memory.popitem(last=False)
+        return mem
+
+    def _nav(self, jobs: list[NavJob]) -> tuple[np.ndarray, np.ndarray]:
+        import cv2
+        import torch
+
+        from companion.navnet import INPUT_SIZE
+
+        grays = []
+        for job in jobs:
+            g = job.image if job.image.ndim == 2 else cv2.cvtColor(job.image, cv2.COLOR_RGB2GRAY)
+            if g.shape != (INPUT_SIZE, INPUT_SIZE):
+                g = cv2.resize(g, (INPUT_SIZE, INPUT_SIZE), interpolation=cv2.INTER_AREA)
+            grays.append(g)
+        x = torch.from_numpy(np.stack(grays)).unsqueeze(1).float().div_(255.0)
+        with torch.inference_mode():
+            s, logit = self.navnet(x)
+        return s.numpy().astype(np.float64), torch.sigmoid(logit).numpy().astype(np.float64)
+
+    def run_batch(self, jobs: list[NavJob]) -> list[NavResult]:
+        """Answer every job, in order. Raises only on a model failure (the whole batch)."""
+        t0 = time.perf_counter()
+        s_all, p_all = self._nav(jobs)
+        t_nav = (time.perf_counter() - t0) * 1e3
+        depth_idx = [i for i, j in enumerate(jobs) if j.want_depth]
+        depth_maps: dict[int, object] = {}
+        t_depth = 0.0
+        if depth_idx and self.depth is not None:
+            t1 = time.perf_counter()
+            maps = self.depth.estimate([jobs[i].image for i in depth_idx])
+            depth_maps = dict(zip(depth_idx, maps, strict=True))
+            t_depth = (time.perf_counter() - t1) * 1e3
+        now = time.monotonic()
+        results = []
+        for i, job in enumerate(jobs):
+            s = float(np.clip(s_all[i], -1.0, 1.0))
+            p = float(np.clip(p_all[i], 0.0, 1.0))
+            mem = self._memory_for(job.drone, now)
+            in_order = job.t_frame_s > mem.t_frame_s  # a late, reordered frame keeps no state
+            t2 = time.perf_counter()
+            occupancy = None
+            if i in depth_maps:
+                occupancy, dg_state = degage(depth_maps[i], mem.degage, self.degage_params)
+                if in_order:
+                    mem.degage = dg_state
+            t_degage = (time.perf_counter() - t2) * 1e3
+            prev = job.prev if job.prev is not None else mem.control
+            state = caa(prev, s, p, occupancy, self.control, self.caa_params)
+            if in_order:
+                mem.control, mem.t_frame_s = state, job.t_frame_s
+            cmd = velocity_command(state, self.control)
+            risk = window_risk(s, occupancy, self.caa_params) if occupancy is not None else None
+            results.append(NavResult(
+                s=s, p=p, occupancy=occupancy,
+                command={"v_m_s": state.v_m_s, "theta_rad": state.theta_rad,
+                         "forward_m_s": cmd.forward_m_s, "yaw_rate_rad_s": cmd.yaw_rate_rad_s,
+                         "window_risk": risk},
+                timings_ms={"nav": t_nav, "depth": t_depth if i in depth_maps else 0.0,
+                            "degage": t_degage},
+                batch_size=len(jobs),
+            ))  # fmt: skip
+        return results

@@ -1,0 +1,262 @@
+"""``codrone edge``: the edge navigation service (paper IV-B2) over aiohttp.
+
+Routes:
+
+- ``POST /v1/navigate?drone=ID&t=CAPTURE_S[&depth=0|1][&v=M_S&theta=RAD]`` — body: one
+  JPEG (``Content-Type: image/jpeg``), grayscale for navigation only, RGB when depth is
+  wanted. Reply (JSON): ``s``, ``p``, ``occupancy`` (W values or null), ``command`` (CAA on
+  the drone's filter state: the ``v`` / ``theta`` it sent, else the edge's memory of it),
+  ``timings_ms`` (decode, queue, nav, depth, degage, total — server side), ``batch_size``,
+  ``depth_model`` (its description: a stand-in says so).
+- ``GET /healthz`` (the process answers), ``GET /readyz`` (models loaded: 200, else 503),
+  ``GET /metrics`` (Prometheus text).
+
+Every bad request gets a 4xx JSON ``{"error": ..., "detail": ...}``; nothing a client
+sends can take the service down. Auth: ``Authorization: Bearer <token>`` when a token is
+set (constant-time comparison).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import logging
+import math
+import re
+import time
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
+
+from aiohttp import web
+
+from edge.batcher import MicroBatcher
+from edge.config import EdgeSettings
+from edge.jpeg import ImageError, decode_jpeg
+from edge.metrics import EdgeMetrics
+from edge.navigator import EdgeNavigator, NavJob, NavResult
+
+log = logging.getLogger(__name__)
+
+ALLOWED_FIELDS = {"drone", "t", "depth", "v", "theta"}
+DRONE_ID = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
+
+SETTINGS = web.AppKey("settings", EdgeSettings)
+METRICS = web.AppKey("metrics", EdgeMetrics)
+STATE = web.AppKey("state", "ServiceState")
+
+
+@dataclass
+class ServiceState:
+    navigator: EdgeNavigator | None = None
+    batcher: MicroBatcher | None = None
+    depth_description: str | None = None
+
+
+class RequestError(Exception):
+    def __init__(self, status: int, error: str, detail: str) -> None:
+        super().__init__(detail)
+        self.status, self.error, self.detail = status, error, detail
+
+
+def _json_error(status: int, error: str, detail: str) -> web.Response:
+    headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
+    return web.json_response({"error": error, "detail": detail}, status=status, headers=headers)
+
+
+@web.middleware
+async def errors_middleware(request: web.Request, handler) -> web.StreamResponse:
+    """Every failure becomes a JSON error with the right status; counted by outcome."""
+    metrics = request.app[METRICS]
+    try:
+        response = await handler(request)
+    except RequestError as exc:
+        metrics.outcome(request.path, exc.error)
+        return _json_error(exc.status, exc.error, exc.detail)
+    except web.HTTPException as exc:  # aiohttp's own: 404, 405, 413 from client_max_size
+        metrics.outcome(request.path, f"http_{exc.status}")
+        return _json_error(exc.status, exc.reason.lower().replace(" ", "_"), exc.text or "")
+    except Exception:
+        log.exception("internal error on %s", request.path)
+        metrics.outcome(request.path, "internal_error")
+        return _json_error(500, "internal_error", "the edge failed on this request")
+    metrics.outcome(request.path, "ok")
+    return response
+
+
+def _check_auth(request: web.Request, token: str) -> None:
+    if not token:
+        return
+    header = request.headers.get("Authorization", "")
+    scheme, _, given = header.partition(" ")
+    if scheme.lower() != "bearer" or not hmac.compare_digest(given.encode(), token.encode()):
+        raise RequestError(401, "unauthorized", "missing or wrong bearer token")
+
+
+def _parse_query(request: web.Request) -> tuple[str, float, bool, tuple[float, float] | None]:
+    q = request.query
+    unknown = sorted(set(q) - ALLOWED_FIELDS)
+    if unknown:
+        raise RequestError(
+            400, "unknown_field", f"unknown fields {unknown}; allowed {sorted(ALLOWED_FIELDS)}"
+        )
+    drone = q.get("drone", "")
+    if not DRONE_ID.match(drone):
+        raise RequestError(400, "bad_field", "drone must be 1-64 characters of [A-Za-z0-9_.:-]")
+
+    def number(name: str) -> float:
+        try:
+            value = float(q[name])
+        except (KeyError, ValueError):
+            raise RequestError(400, "bad_field", f"{name} must be a number") from None
+        if not math.isfinite(value):
+            raise RequestError(400, "bad_field", f"{name} must be finite")
+        return value
+
+    t = number("t")
+    depth = q.get("depth", "0")
+    if depth not in ("0", "1", "true", "false"):
+        raise RequestError(400, "bad_field", "depth must be 0 or 1")
+    prev = None
+    if "v" in q or "theta" in q:
+        prev = (number("v"), number("theta"))
+    return drone, t, depth in ("1", "true"), prev
+
+
+async def navigate(request: web.Request) -> web.Response:
+    t_start = time.perf_counter()
+    settings, state, metrics = request.app[SETTINGS], request.app[STATE], request.app[METRICS]
+    _check_auth(request, settings.token)
+    drone, t_frame, want_depth, prev = _parse_query(request)
+    if request.content_type != "image/jpeg":
+        raise RequestError(415, "unsupported_media_type", "send the frame as image/jpeg")
+    if state.batcher is None or state.navigator is None:
+        raise RequestError(503, "not_ready", "models are still loading")
+    if want_depth and state.navigator.depth is None:
+        raise RequestError(422, "no_depth_model", "this edge runs no depth model")
+    body = await request.read()  # client_max_size bounds it (413)
+    t0 = time.perf_counter()
+    try:
+        image = await asyncio.wait_for(
+            asyncio.to_thread(decode_jpeg, body, settings.max_width_px, settings.max_height_px,
+                              settings.min_side_px),
+            timeout=settings.request_timeout_s,
+        )  # fmt: skip
+    except ImageError as exc:
+        raise RequestError(400, "bad_image", str(exc)) from None
+    t_decode = (time.perf_counter() - t0) * 1e3
+    if want_depth and image.ndim != 3:
+        raise RequestError(422, "depth_needs_rgb", "depth needs an RGB frame; this one is gray")
+    from companion.caa import ControlState
+
+    job = NavJob(drone, t_frame, image, want_depth, ControlState(*prev) if prev else None)
+    t1 = time.perf_counter()
+    with metrics.in_flight.track_inprogress():
+        try:
+            result: NavResult = await asyncio.wait_for(
+                state.batcher.submit(job), timeout=settings.request_timeout_s
+            )
+        except TimeoutError:
+            raise RequestError(503, "overloaded", "no result within request_timeout_s") from None
+    t_batch = (time.perf_counter() - t1) * 1e3
+    timings = {"decode": t_decode, **result.timings_ms}
+    timings["queue"] = max(0.0, t_batch - timings["nav"] - timings["depth"] - timings["degage"])
+    timings["total"] = (time.perf_counter() - t_start) * 1e3
+    metrics.observe_stages(timings)
+    occupancy = None
+    if result.occupancy is not None:
+        occupancy = [round(float(v), 4) for v in result.occupancy]
+    return web.json_response({
+        "drone": drone, "t": t_frame, "s": result.s, "p": result.p, "occupancy": occupancy,
+        "command": result.command, "timings_ms": {k: round(v, 3) for k, v in timings.items()},
+        "batch_size": result.batch_size,
+        "depth_model": state.depth_description if want_depth else None,
+    })  # fmt: skip
+
+
+async def healthz(request: web.Request) -> web.Response:
+    return web.json_response({"status": "ok"})
+
+
+async def readyz(request: web.Request) -> web.Response:
+    state = request.app[STATE]
+    ready = state.batcher is not None
+    body = {"ready": ready, "depth_model": state.depth_description}
+    return web.json_response(body, status=200 if ready else 503)
+
+
+async def metrics_handler(request: web.Request) -> web.Response:
+    body, content_type = request.app[METRICS].render()
+    return web.Response(body=body, headers={"Content-Type": content_type})
+
+
+def load_navigator(settings: EdgeSettings) -> EdgeNavigator:
+    """Load NavNet and the depth backend (blocking; run it in a thread)."""
+    import torch
+
+    from companion.caa import CaaParams, ControlParams
+    from companion.navnet import default_weights, load_navnet
+    from edge.degage import DegageParams
+    from edge.depth.base import make_backend
+
+    torch.set_num_threads(settings.torch_threads)
+    navnet, _ = load_navnet(settings.navnet_weights or default_weights("gray"), in_channels=1)
+    spec = settings.depth_backend
+    depth = None
+    if spec and spec != "none":
+        if spec.startswith(("hf:", "onnx:")):
+            from edge.depth import hf_backend, onnx_backend
+
+            cls = (
+                hf_backend.HFDepthBackend
+                if spec.startswith("hf:")
+                else onnx_backend.OnnxDepthBackend
+            )
+            depth = cls(spec.split(":", 1)[1], input_size=settings.depth_input_size)
+        else:
+            depth = make_backend(spec)
+        if depth.needs_truth:
+            raise ValueError("the ground-truth backend is simulator-only; the edge cannot run it")
+    control = ControlParams(v_max_m_s=settings.v_max_m_s, alpha=settings.alpha, beta=settings.beta)
+    return EdgeNavigator(
+        navnet, depth, control,
+        CaaParams(settings.drone_width_cols, settings.t_low, settings.t_high),
+        DegageParams(d_low_m=settings.d_low_m, d_high_m=settings.d_high_m),
+        ttl_s=settings.drone_state_ttl_s, max_drones=settings.max_drones,
+    )  # fmt: skip
+
+
+def create_app(settings: EdgeSettings, navigator: EdgeNavigator | None = None) -> web.Application:
+    """The aiohttp application. ``navigator`` skips model loading (tests, bench)."""
+    app = web.Application(client_max_size=settings.max_body_bytes, middlewares=[errors_middleware])
+    app[SETTINGS] = settings
+    app[METRICS] = EdgeMetrics()
+    app[STATE] = ServiceState()
+
+    @contextlib.asynccontextmanager
+    async def models(app: web.Application) -> AsyncIterator[None]:
+        state = app[STATE]
+        nav = navigator
+        if nav is None:
+            log.info("loading models (depth backend %r)", settings.depth_backend)
+            nav = await asyncio.wait_for(
+                asyncio.to_thread(load_navigator, settings), timeout=settings.load_timeout_s
+            )
+        batcher = MicroBatcher(nav.run_batch, settings.max_batch, settings.batch_wait_ms / 1e3,
+                               on_batch=app[METRICS].observe_batch)  # fmt: skip
+        await batcher.start()
+        state.navigator, state.batcher = nav, batcher
+        state.depth_description = nav.depth.description if nav.depth is not None else None
+        log.info("edge ready: depth %s", state.depth_description)
+        try:
+            yield
+        finally:
+            state.batcher = None
+            await batcher.close()
+
+    app.cleanup_ctx.append(models)
+    app.router.add_post("/v1/navigate", navigate)
+    app.router.add_get("/healthz", healthz)
+    app.router.add_get("/readyz", readyz)
+    app.router.add_get("/metrics", metrics_handler)
+    return app

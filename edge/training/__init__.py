@@ -1,0 +1,1 @@
+"""Training the stand-in depth network on simulator frames (dataset, training, metrics)."""

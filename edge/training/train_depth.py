@@ -1,0 +1,213 @@
+"""Train the stand-in depth network (a stand-in for Depth Anything V2) and measure it.
+
+Loss: L1 on log depth, with the rows at flight altitude (what DEGAGE reads) weighted
+``band_weight`` times. Augmentation: horizontal flip (image and depth) and a ±15 %
+brightness / contrast jitter. Adam with a cosine-decayed learning rate. Held-out metrics
+(:func:`depth_metrics`) at the camera's 200×200 on worlds never trained on.
+
+Reproduce the shipped weights (≈ 15 min on 2 CPU cores)::
+
+    .venv/bin/python -m edge.training.train_depth --epochs 8 \\
+        --out edge/weights/standin_depth.pt --metrics edge/weights/standin_depth_metrics.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from edge.degage import DegageParams, degage
+from edge.depth.standin import (
+    DESCRIPTION,
+    OUTPUT_SIZE,
+    StandinDepthBackend,
+    StandinDepthNet,
+    save_standin,
+)
+from edge.training.depth_dataset import (
+    TEST_SEEDS,
+    TRAIN_SEEDS,
+    DepthDatasetConfig,
+    record_worlds,
+)
+
+METRIC_CAP_M = 50.0  # pixels farther than this (sky, horizon) are left out of the metrics
+
+
+def _band_weights(size: int, band_weight: float) -> torch.Tensor:
+    w = torch.ones(size, 1)
+    half = max(1, round(12 * size / 200))  # a little wider than DEGAGE's ±8 of 200
+    w[size // 2 - half : size // 2 + half + 1] = band_weight
+    return w / w.mean()
+
+
+def train(
+    data: dict[str, np.ndarray],
+    epochs: int = 14,
+    batch_size: int = 32,
+    lr: float = 2e-3,
+    band_weight: float = 3.0,
+    seed: int = 0,
+    progress: bool = True,
+) -> tuple[StandinDepthNet, dict[str, list[float]]]:
+    """Fit a StandinDepthNet on ``data`` (rgb (N,96,96,3) uint8, depth (N,48,48) m)."""
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    model = StandinDepthNet().to(memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    n = len(data["rgb"])
+    steps = epochs * math.ceil(n / batch_size)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
+    rgb = torch.from_numpy(data["rgb"])
+    target = torch.from_numpy(np.log(np.clip(data["depth"].astype(np.float32), 0.3, 100.0)))
+    weights = _band_weights(OUTPUT_SIZE, band_weight)
+    history: dict[str, list[float]] = {"step_loss": [], "epoch_loss": []}
+    bar = tqdm(total=steps, desc="stand-in depth", unit="batch", disable=not progress)
+    for _epoch in range(epochs):
+        model.train()
+        order = torch.randperm(n, generator=gen)
+        total = 0.0
+        for i in range(0, n, batch_size):
+            idx = order[i : i + batch_size]
+            x = rgb[idx].permute(0, 3, 1, 2).float().div_(255.0)
+            y = target[idx]
+            flip = torch.rand(len(idx), generator=gen) < 0.5
+            x = torch.where(flip[:, None, None, None], x.flip(3), x)
+            y = torch.where(flip[:, None, None], y.flip(2), y)
+            gain = 1.0 + 0.3 * (torch.rand(len(idx), 1, 1, 1, generator=gen) - 0.5)
+            bias = 0.15 * (torch.rand(len(idx), 1, 1, 1, generator=gen) - 0.5)
+            x = (x * gain + bias).clamp_(0.0, 1.0).contiguous(memory_format=torch.channels_last)
+            loss = ((model(x)[:, 0] - y).abs() * weights).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            history["step_loss"].append(float(loss.detach()))
+            total += float(loss.detach()) * len(idx)
+            bar.update()
+            bar.set_postfix(loss=f"{history['step_loss'][-1]:.3f}")
+        history["epoch_loss"].append(total / n)
+    bar.close()
+    model.eval()
+    return model, history
+
+
+def depth_metrics(
+    pred: np.ndarray, true: np.ndarray, cap_m: float = METRIC_CAP_M
+) -> dict[str, float]:
+    """AbsRel = mean |d̂ - d| / d and δ<1.25 = share of max(d̂/d, d/d̂) < 1.25, over
+    pixels with true depth ≤ ``cap_m``; also over the flight-altitude band alone."""
+    out: dict[str, float] = {}
+    band = np.zeros(true.shape[1:], bool)
+    rows = slice(true.shape[1] // 2 - 8, true.shape[1] // 2 + 9)
+    band[rows] = True
+    for name, region in (("", np.ones_like(band)), ("band_", band)):
+        mask = (true <= cap_m) & region[None]
+        p, t = pred[mask].astype(np.float64), true[mask].astype(np.float64)
+        out[f"{name}abs_rel"] = float(np.mean(np.abs(p - t) / t))
+        out[f"{name}delta_1_25"] = float(np.mean(np.maximum(p / t, t / p) < 1.25))
+    return out
+
+
+def occupancy_agreement(pred: np.ndarray, true: np.ndarray) -> float:
+    """Share of columns where DEGAGE on the estimate puts the column in the same class
+    (drivable / low risk / high risk) as DEGAGE on the true depth (first-frame grids)."""
+    prm = DegageParams()
+
+    def classes(depth: np.ndarray) -> np.ndarray:
+        o, _ = degage(depth, None, prm)
+        return np.digitize(o, [1e-6, prm.high_level + 1e-6])
+
+    return float(
+        np.mean([np.mean(classes(p) == classes(t)) for p, t in zip(pred, true, strict=True)])
+    )
+
+
+def evaluate(backend: StandinDepthBackend, test: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Held-out metrics and CPU latency (batch 1 and batch 8, this process's threads)."""
+    pred = np.stack([dm.values for dm in backend.estimate(list(test["rgb"]))])
+    true = test["depth"].astype(np.float32)
+    result: dict[str, Any] = {"model": DESCRIPTION, **depth_metrics(pred, true)}
+    result["occupancy_class_agreement"] = occupancy_agreement(pred, true)
+    frames = list(test["rgb"][:8])
+    for batch in (1, 8):
+        backend.estimate(frames[:batch])  # warm-up
+        times = []
+        for _ in range(20):
+            t0 = time.perf_counter()
+            backend.estimate(frames[:batch])
+            times.append((time.perf_counter() - t0) * 1e3)
+        result[f"latency_ms_batch{batch}_median"] = float(np.median(times))
+    result["test_frames"] = len(true)
+    result["torch_threads"] = torch.get_num_threads()
+    return result
+
+
+def plot_history(history: dict[str, list[float]], path: str | Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(history["step_loss"], lw=0.6, alpha=0.6, label="batch")
+    per_epoch = len(history["step_loss"]) / max(1, len(history["epoch_loss"]))
+    xs = [(i + 1) * per_epoch for i in range(len(history["epoch_loss"]))]
+    ax.plot(xs, history["epoch_loss"], "o-", label="epoch mean")
+    ax.set(xlabel="batch", ylabel="weighted L1 on ln depth", yscale="log",
+           title="stand-in depth network (stand-in for Depth Anything V2)")  # fmt: skip
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--epochs", type=int, default=8)
+    ap.add_argument("--frames-per-world", type=int, default=90)
+    ap.add_argument("--train-worlds", type=int, default=len(TRAIN_SEEDS))
+    ap.add_argument("--test-worlds", type=int, default=len(TEST_SEEDS))
+    ap.add_argument("--test-frames-per-world", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--out", default="out/depth/standin_depth.pt")
+    ap.add_argument("--metrics", default=None, help="metrics JSON (default: beside --out)")
+    ap.add_argument("--plot", default=None, help="loss plot PNG (default: beside --out)")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    progress = not args.no_progress
+    t0 = time.time()
+    train_cfg = DepthDatasetConfig(frames_per_world=args.frames_per_world)
+    data = record_worlds(TRAIN_SEEDS[: args.train_worlds], train_cfg, progress)
+    test = record_worlds(TEST_SEEDS[: args.test_worlds],
+                         DepthDatasetConfig(frames_per_world=args.test_frames_per_world,
+                                            rgb_size=0, depth_size=0), progress)  # fmt: skip
+    t_data = time.time() - t0
+    model, history = train(data, epochs=args.epochs, progress=progress)
+    out = Path(args.out)
+    meta = {"description": DESCRIPTION, "train_seeds": list(TRAIN_SEEDS[: args.train_worlds]),
+            "test_seeds": list(TEST_SEEDS[: args.test_worlds]), "train_frames": len(data["rgb"]),
+            "epochs": args.epochs, "final_epoch_loss": history["epoch_loss"][-1]}  # fmt: skip
+    save_standin(model, out, meta)
+    result = evaluate(StandinDepthBackend(out), test)
+    result.update(meta, data_s=round(t_data, 1), total_s=round(time.time() - t0, 1),
+                  weights_bytes=out.stat().st_size)  # fmt: skip
+    metrics_path = Path(args.metrics) if args.metrics else out.with_name(out.stem + "_metrics.json")
+    metrics_path.write_text(json.dumps(result, indent=2) + "\n")
+    plot_history(history, Path(args.plot) if args.plot else out.with_name(out.stem + "_loss.png"))
+    print(json.dumps({k: v for k, v in result.items() if not k.endswith("seeds")}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

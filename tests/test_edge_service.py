@@ -1,0 +1,183 @@
+"""The edge service over HTTP: a good request, micro-batching, metrics, and the bad
+input matrix (every bad request a 4xx JSON error, the service healthy after)."""
+
+import asyncio
+
+import numpy as np
+import pytest
+import torch
+
+from companion.caa import CaaParams, ControlParams
+from companion.navnet import NavNet
+from edge.config import EdgeSettings
+from edge.degage import DegageParams, DepthMap
+from edge.jpeg import encode_jpeg
+from edge.navigator import EdgeNavigator
+from edge.service import create_app
+
+TOKEN = "test-token-123"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+JPEG = {"Content-Type": "image/jpeg"}
+
+
+class WallOnTheLeft:
+    """Test double: metric depth with an obstacle at 2 m over the left 40 % of columns."""
+
+    name, description, kind, needs_truth = "wall-left", "test double depth", "metric", False
+
+    def estimate(self, images, truth=None):
+        out = []
+        for img in images:
+            d = np.full(img.shape[:2], 50.0, np.float32)
+            d[:, : int(0.4 * img.shape[1])] = 2.0
+            out.append(DepthMap(d, "metric"))
+        return out
+
+
+def navigator() -> EdgeNavigator:
+    torch.manual_seed(0)
+    return EdgeNavigator(NavNet(1).eval(), WallOnTheLeft(), ControlParams(), CaaParams(),
+                         DegageParams())  # fmt: skip
+
+
+def rgb_frame(seed: int = 0, size=(200, 200)) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, (*size, 3), dtype=np.uint8)
+
+
+@pytest.fixture
+async def client(aiohttp_client):
+    settings = EdgeSettings(token=TOKEN, max_body_bytes=300_000, max_width_px=640,
+                            max_height_px=480, batch_wait_ms=30.0, max_batch=8)  # fmt: skip
+    return await aiohttp_client(create_app(settings, navigator=navigator()))
+
+
+async def post(client, body: bytes, params=None, headers=None):
+    params = {"drone": "d1", "t": "1.0", **(params or {})}
+    return await client.post("/v1/navigate", data=body, params=params,
+                             headers={**AUTH, **JPEG, **(headers or {})})  # fmt: skip
+
+
+async def test_navigate_with_depth_returns_occupancy_command_and_timings(client):
+    resp = await post(
+        client, encode_jpeg(rgb_frame(), 80), {"depth": "1", "v": "1.0", "theta": "0"}
+    )
+    assert resp.status == 200, await resp.text()
+    body = await resp.json()
+    assert -1.0 <= body["s"] <= 1.0 and 0.0 <= body["p"] <= 1.0
+    occ = np.array(body["occupancy"])
+    assert occ.shape == (200,)
+    assert np.all(occ[:80] > 0.7) and np.all(occ[81:] == 0.0)  # the wall is where it is
+    assert set(body["timings_ms"]) == {"decode", "queue", "nav", "depth", "degage", "total"}
+    assert set(body["command"]) >= {"forward_m_s", "yaw_rate_rad_s", "v_m_s", "theta_rad"}
+    assert body["depth_model"] == "test double depth"
+
+
+async def test_gray_navigation_only(client):
+    gray = rgb_frame()[:, :, 0]
+    resp = await post(client, encode_jpeg(gray, 95))
+    assert resp.status == 200
+    body = await resp.json()
+    assert body["occupancy"] is None and body["depth_model"] is None
+
+
+async def test_concurrent_drones_are_batched(client):
+    frames = [encode_jpeg(rgb_frame(i), 80) for i in range(6)]
+    resps = await asyncio.gather(*(post(client, f, {"drone": f"d{i}", "depth": "1"})
+                                   for i, f in enumerate(frames)))  # fmt: skip
+    sizes = [(await r.json())["batch_size"] for r in resps]
+    assert all(r.status == 200 for r in resps)
+    assert max(sizes) > 1
+    metrics = await (await client.get("/metrics")).text()
+    assert "codrone_edge_batch_size_count" in metrics
+
+
+def huge_header_jpeg() -> bytes:
+    """A valid small JPEG whose frame header claims 60000 × 60000 pixels."""
+    data = bytearray(encode_jpeg(rgb_frame(), 80))
+    i = data.index(b"\xff\xc0")
+    data[i + 5 : i + 9] = (60000).to_bytes(2, "big") + (60000).to_bytes(2, "big")
+    return bytes(data)
+
+
+BAD = [
+    ("truncated", lambda: encode_jpeg(rgb_frame(), 80)[:-500], {}, {}, 400, "bad_image"),
+    ("not a jpeg", lambda: b"GIF89a" + b"\x00" * 100, {}, {}, 400, "bad_image"),
+    ("wrong content type", lambda: encode_jpeg(rgb_frame(), 80), {},
+     {"Content-Type": "image/png"}, 415, "unsupported_media_type"),
+    ("oversized body", lambda: b"\xff\xd8" + b"\x00" * 400_000, {}, {}, 413, None),
+    ("huge dimensions", huge_header_jpeg, {}, {}, 400, "bad_image"),
+    ("over the size limit", lambda: encode_jpeg(rgb_frame(size=(500, 700)), 60), {}, {}, 400,
+     "bad_image"),
+    ("tiny image", lambda: encode_jpeg(rgb_frame(size=(8, 8)), 80), {}, {}, 400, "bad_image"),
+    ("bad token", lambda: encode_jpeg(rgb_frame(), 80), {}, {"Authorization": "Bearer nope"},
+     401, "unauthorized"),
+    ("no token", lambda: encode_jpeg(rgb_frame(), 80), {}, {"Authorization": ""}, 401,
+     "unauthorized"),
+    ("unknown field", lambda: encode_jpeg(rgb_frame(), 80), {"speed": "3"}, {}, 400,
+     "unknown_field"),
+    ("bad drone id", lambda: encode_jpeg(rgb_frame(), 80), {"drone": "../etc"}, {}, 400,
+     "bad_field"),
+    ("nan time", lambda: encode_jpeg(rgb_frame(), 80), {"t": "nan"}, {}, 400, "bad_field"),
+    ("bad depth flag", lambda: encode_jpeg(rgb_frame(), 80), {"depth": "maybe"}, {}, 400,
+     "bad_field"),
+    ("depth on gray", lambda: encode_jpeg(rgb_frame()[:, :, 0], 80), {"depth": "1"}, {}, 422,
+     "depth_needs_rgb"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("what", "body", "params", "headers", "status", "error"), BAD,
+                         ids=[b[0] for b in BAD])  # fmt: skip
+async def test_bad_requests_get_4xx_json_and_the_service_stays_up(
+    client, what, body, params, headers, status, error
+):
+    resp = await post(client, body(), params, headers)
+    assert resp.status == status, await resp.text()
+    payload = await resp.json()
+    assert payload["detail"] is not None and "error" in payload
+    if error:
+        assert payload["error"] == error
+    assert (await client.get("/healthz")).status == 200
+    good = await post(client, encode_jpeg(rgb_frame(), 80), {"depth": "1"})
+    assert good.status == 200
+
+
+async def test_unknown_route_and_method_are_json_errors(client):
+    assert (await client.get("/v2/nothing")).status == 404
+    resp = await client.get("/v1/navigate")
+    assert resp.status == 405
+    assert "error" in await resp.json()
+
+
+async def test_health_ready_and_metrics(client):
+    assert (await client.get("/readyz")).status == 200
+    await post(client, b"junk")
+    text = await (await client.get("/metrics")).text()
+    assert 'outcome="bad_image"' in text
+    assert "codrone_edge_stage_seconds" in text and "codrone_edge_in_flight" in text
+
+
+async def test_not_ready_before_models_load(aiohttp_client):
+    from edge.service import STATE
+
+    app = create_app(EdgeSettings(), navigator=navigator())
+    client = await aiohttp_client(app)
+    app[STATE].batcher = None  # as while loading
+    assert (await client.get("/readyz")).status == 503
+    resp = await post(client, encode_jpeg(rgb_frame(), 80))
+    assert resp.status == 503
+
+
+def test_non_loopback_without_token_is_refused():
+    from companion.settings import SettingsError
+
+    with pytest.raises(SettingsError, match="token"):
+        EdgeSettings(host="0.0.0.0")
+
+
+def test_settings_layers(tmp_path):
+    from edge.config import load_edge_settings
+
+    cfg = tmp_path / "edge.toml"
+    cfg.write_text("[edge]\nport = 9000\nbatch_wait_ms = 2.0\n")
+    s = load_edge_settings(cfg, environ={"CODRONE_EDGE_TOKEN": "abc"}, overrides={"port": 9100})
+    assert (s.port, s.batch_wait_ms, s.token) == (9100, 2.0, "abc")
