@@ -98,8 +98,9 @@ def fly(
         state = caa.ControlState()
         pending: deque[tuple[int, caa.VelocityCommand]] = deque()
         progress: deque[tuple[float, float]] = deque([(0.0, 0.0)])
-        frame: Frame | None = sim.render()  # the first decision sees the world at t0
-        fresh, last_decision_t = True, -math.inf
+        # The first decision waits for the camera's next capture (<= 1 / rate_hz, hovering).
+        frame: Frame | None = None
+        fresh, last_decision_t = False, -math.inf
         truth = sim.last_truth
         decisions, step, max_lat = 0, 0, 0.0
         while not sim.done:
