@@ -41,7 +41,9 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=60.0, help="flight time limit, sim s")
     p.add_argument("--speed", type=float, default=1.0, help="sim seconds per wall second")
     p.add_argument("--v-max", type=float, default=2.0, help="V_max, m/s")
-    p.add_argument("--policy", default="sim-simple", help="companion navigation policy")
+    p.add_argument(
+        "--policy", default="navnet", help="companion navigation policy (navnet, sim-simple, ...)"
+    )
     p.add_argument("--out", default="out/demo", help="output folder")
 
 
