@@ -3,8 +3,10 @@
 codrone demo        fly the full stack in SITL and write a summary
 codrone sitl        run the PyBullet SITL bridge (PX4-like autopilot over MAVLink)
 codrone companion   run the onboard companion (what the systemd unit starts)
+codrone edge        run the edge navigation service (NavNet, depth, DEGAGE, CAA)
 codrone bench sim   how fast the simulated-time core runs
 codrone bench nav   NavNet (gray) vs the RGB baseline: size, MACs, inference time
+codrone bench edge  N simulated drones against a local edge: throughput, latency, batching
 codrone train       make the navigation dataset, train NavNet, evaluate it offline
 codrone eval        closed-loop flights in simulated time
 """
@@ -76,6 +78,20 @@ def _add_sitl(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_sitl_cli)
 
 
+def _add_edge(sub: argparse._SubParsersAction) -> None:
+    from edge.server import add_edge_arguments, run_edge_cli
+
+    p = sub.add_parser("edge", help="run the edge navigation service")
+    add_edge_arguments(p)
+    p.set_defaults(func=run_edge_cli)
+
+
+def _run_bench_edge(args: argparse.Namespace) -> int:
+    from edge.bench import run_bench_edge_cli
+
+    return run_bench_edge_cli(args)
+
+
 def _add_demo(sub: argparse._SubParsersAction) -> None:
     from codrone.demo import add_demo_arguments, run_demo_cli
 
@@ -97,6 +113,11 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     nav.add_argument("--no-onnx", action="store_true", help="skip the onnxruntime timings")
     nav.add_argument("--json", default=None, help="write the figures here")
     nav.set_defaults(func=_run_bench_nav)
+    from edge.bench import add_bench_edge_arguments
+
+    edge = bench.add_parser("edge", help="simulated drones at 10 Hz against a local edge")
+    add_bench_edge_arguments(edge)
+    edge.set_defaults(func=_run_bench_edge)
 
 
 def _run_bench_sim(args: argparse.Namespace) -> int:
@@ -191,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo(sub)
     _add_sitl(sub)
     _add_companion(sub)
+    _add_edge(sub)
     _add_bench(sub)
     _add_train(sub)
     _add_eval(sub)

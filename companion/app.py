@@ -28,6 +28,8 @@ from companion.caa import ControlParams
 from companion.camera import CameraSource, open_camera
 from companion.decision_log import DecisionLog
 from companion.decision_loop import DecisionLoop
+from companion.link_shaper import open_link_shaper
+from companion.offload import EdgeClient, OffloadRule
 from companion.policy import Policy, make_policy
 from companion.setpoints import Guard, SetpointStreamer
 from companion.settings import CompanionSettings
@@ -66,13 +68,28 @@ class CompanionApp:
             max_yaw_rate_rad_s=math.radians(settings.max_yaw_rate_deg_s),
         )
         self.decision_log = DecisionLog(settings.decision_log or None)
+        self.edge = self._make_edge_client(settings)
+        offload = (
+            (OffloadRule(settings.offload, settings.jpeg_quality), self.edge) if self.edge else None
+        )
         self.loop = DecisionLoop(
             self.camera, self.policy, self.streamer, control, settings.decision_hz,
             settings.frame_max_age_s, self.decision_log, self.notifier,
+            offload=offload, deadline_s=settings.edge_deadline_s,
         )  # fmt: skip
         self.stop_requested = asyncio.Event()
         self.start_requested = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
+
+    @staticmethod
+    def _make_edge_client(settings: CompanionSettings) -> EdgeClient | None:
+        if settings.offload == "onboard":
+            return None
+        shaper = open_link_shaper(settings.link_trace, settings.rtt_ms)
+        if shaper is not None:
+            log.info("link shaped by %s (mean %.2f Mbit/s), RTT %.0f ms",
+                     shaper.trace.source, shaper.trace.mean_mbit_s, settings.rtt_ms)  # fmt: skip
+        return EdgeClient(settings.edge_url, settings.edge_token, shaper=shaper)
 
     # -- entry point ------------------------------------------------------------------
     async def run(self) -> int:
@@ -83,6 +100,8 @@ class CompanionApp:
         self._install_signals(loop)
         try:
             await self.camera.start()
+            if self.edge is not None:
+                await self.edge.start()
             await self.link.connect(self.settings.connect_timeout_s)
             await self.link.wait_healthy(self.settings.health_timeout_s)
         except (VehicleLinkError, OSError) as exc:
@@ -207,6 +226,8 @@ class CompanionApp:
                 await task
         self._tasks.clear()
         await self.camera.close()
+        if self.edge is not None:
+            await self.edge.close()
         await self.link.close()
         self.decision_log.close()
 

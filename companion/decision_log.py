@@ -24,6 +24,9 @@ class DecisionRecord:
     yaw_rate_deg_s: float  # commanded yaw rate
     latency_ms: float | None  # frame capture → first setpoint carrying this decision
     policy: str
+    source: str = "onboard"  # "onboard" or "edge": whose (s, p) was flown
+    offload_reason: str | None = None  # why the edge's answer was not used (timeout, …)
+    window_risk: float | None = None  # CAA's occupancy window maximum, when depth helped
 
 
 class DecisionLog:

@@ -1,10 +1,16 @@
-"""The decision loop: newest frame → policy → low-pass filter → setpoint streamer.
+"""The decision loop: newest frame → policy [‖ edge] → CAA → setpoint streamer.
 
 Runs at ``decision_hz``. The policy runs in its own worker thread, so the event loop (and
 with it the setpoint stream) keeps going while the network computes. The loop waits for
 each call before the next tick: a slow policy lowers the decision rate instead of building
 a backlog, and a hung one stops the decisions (the staleness guard takes over) and the
 watchdog pets (systemd restarts the service).
+
+Offloading (``offload`` given): when the rule picks the edge, the frame goes to the edge
+while the onboard policy computes, so the onboard result is always there as the fallback.
+The edge call has its own deadline (``deadline_s``, from the decision period); on a
+timeout, connection error or bad reply the loop flies the onboard result, logs why and
+counts the reason. The setpoint streamer is another task: nothing here can stall it.
 """
 
 from __future__ import annotations
@@ -16,9 +22,10 @@ import math
 import time
 from dataclasses import dataclass
 
-from companion.caa import ControlParams, ControlState, low_pass, velocity_command
+from companion.caa import CaaParams, ControlParams, ControlState, caa, velocity_command, window_risk
 from companion.camera import CameraSource
 from companion.decision_log import DecisionLog, DecisionRecord
+from companion.offload import EdgeClient, OffloadError, OffloadRule
 from companion.policy import NavDecision, Policy
 from companion.setpoints import SetpointStreamer
 from companion.watchdog import ServiceNotifier
@@ -31,6 +38,7 @@ class LoopStats:
     decisions: int = 0
     stale_frames: int = 0
     policy_errors: int = 0
+    edge_decisions: int = 0
 
 
 class DecisionLoop:
@@ -44,8 +52,16 @@ class DecisionLoop:
         frame_max_age_s: float,
         decision_log: DecisionLog,
         notifier: ServiceNotifier,
+        offload: tuple[OffloadRule, EdgeClient] | None = None,
+        deadline_s: float = 0.0,
+        caa_params: CaaParams | None = None,
     ) -> None:
+        """``offload``: the rule and the edge client (None: onboard only); ``deadline_s``:
+        per edge request, 0 = 0.8 × the decision period."""
         self.camera, self.policy, self.streamer = camera, policy, streamer
+        self.offload = offload
+        self.deadline_s = deadline_s or 0.8 / decision_hz
+        self.caa_params = caa_params or CaaParams()
         self.control = control
         self.period_s = 1.0 / decision_hz
         self.frame_max_age_s = frame_max_age_s
@@ -89,18 +105,27 @@ class DecisionLoop:
             self.stats.stale_frames += 1
             return
         self._last_seq = frame.seq
+        onboard = loop.run_in_executor(self._executor, self.policy.decide, frame)
+        edge_task = self._start_offload(frame)
+        decision: NavDecision | None = None
         try:
-            decision: NavDecision = await loop.run_in_executor(
-                self._executor, self.policy.decide, frame
-            )
+            decision = await onboard
         except Exception as exc:
             self.stats.policy_errors += 1
             log.warning("policy %s failed on frame %d: %s", self.policy.name, frame.seq, exc)
-            return
-        if not self.navigating:
+        source, reason = "onboard", None
+        if edge_task is not None:
+            edge_decision, reason = await self._finish_offload(edge_task, frame)
+            if edge_decision is not None:
+                decision, source = edge_decision, "edge"
+                self.stats.edge_decisions += 1
+        if decision is None or not self.navigating:
             return
         try:
-            self._state = low_pass(self._state, decision.s, decision.p, self.control)
+            self._state = caa(self._state, decision.s, decision.p, decision.occupancy,
+                              self.control, self.caa_params)  # fmt: skip
+            risk = (window_risk(decision.s, decision.occupancy, self.caa_params)
+                    if decision.occupancy is not None else None)  # fmt: skip
         except ValueError as exc:
             self.stats.policy_errors += 1
             log.warning("policy %s gave an unusable decision: %s", self.policy.name, exc)
@@ -108,11 +133,45 @@ class DecisionLoop:
         command = velocity_command(self._state, self.control)
         sent = self.streamer.submit(command)
         self.stats.decisions += 1
-        task = asyncio.create_task(self._log_when_sent(frame, decision, command, sent))
+        extra = {"source": source, "offload_reason": reason, "window_risk": risk}
+        task = asyncio.create_task(self._log_when_sent(frame, decision, command, sent, extra))
         self._pending_logs.add(task)
         task.add_done_callback(self._pending_logs.discard)
 
-    async def _log_when_sent(self, frame, decision, command, sent: asyncio.Future[float]) -> None:
+    def _start_offload(self, frame) -> asyncio.Task | None:
+        if self.offload is None:
+            return None
+        rule, client = self.offload
+        action = rule.choose(self._state.theta_rad, None, client.estimator.estimate_mbit_s)
+        if action.where != "edge":
+            return None
+        prev = self._state if self.navigating else None
+        return asyncio.create_task(client.navigate(frame, action, self.deadline_s, prev))
+
+    async def _finish_offload(
+        self, task: asyncio.Task, frame
+    ) -> tuple[NavDecision | None, str | None]:
+        """The edge's decision, or (None, why not). Bounded: the client's own deadline,
+        plus a guard in case the task outlives it."""
+        client = self.offload[1]  # type: ignore[index]
+        try:
+            reply = await asyncio.wait_for(task, timeout=self.deadline_s + 0.05)
+        except OffloadError as exc:
+            reason = exc.reason
+        except TimeoutError:
+            reason = "timeout"
+        except Exception as exc:  # a client bug must not stop the loop
+            log.exception("edge call failed on frame %d", frame.seq)
+            reason = type(exc).__name__
+        else:
+            return NavDecision(reply.s, reply.p, occupancy=reply.occupancy), None
+        client.stats.fallback(reason)
+        log.info("frame %d: edge unusable (%s): flying the onboard result", frame.seq, reason)
+        return None, reason
+
+    async def _log_when_sent(
+        self, frame, decision, command, sent: asyncio.Future[float], extra: dict
+    ) -> None:
         try:
             t_sent = await asyncio.wait_for(sent, timeout=1.0)
             latency_ms = (t_sent - frame.t_capture_s) * 1000.0
@@ -129,5 +188,6 @@ class DecisionLoop:
                 yaw_rate_deg_s=math.degrees(command.yaw_rate_rad_s),
                 latency_ms=latency_ms,
                 policy=self.policy.name,
+                **extra,
             )
         )

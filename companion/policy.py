@@ -11,7 +11,7 @@ flight spine can be flown and tested before the learned NavNet takes over.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -23,6 +23,9 @@ from companion.camera import CameraFrame
 class NavDecision:
     s: float  # steering, [-1, 1], positive = right
     p: float  # collision probability, [0, 1]
+    # DEGAGE's one-dimensional occupancy grid, W values in [0, 1] (column 0 = left), when
+    # depth assisted this decision; CAA then refines the speed with it.
+    occupancy: np.ndarray | None = field(default=None, compare=False, repr=False)
 
 
 class PolicyError(RuntimeError):

@@ -1,0 +1,216 @@
+"""The companion's offload path: a frame to the edge, its answer back, within a deadline.
+
+Per decision, :class:`OffloadRule` picks an :class:`OffloadAction` — where (onboard or
+edge), whether depth is wanted, and the JPEG quality (95 / 80 / 60). For now the rule is
+fixed by the settings (``offload = onboard | edge | edge+depth``); the learned scheduler
+will replace :meth:`OffloadRule.choose`, which already sees the bandwidth estimate.
+
+:class:`EdgeClient` sends grayscale JPEG for navigation only and RGB JPEG when depth is
+wanted. Every exchange is bounded by the deadline; on a timeout, a connection error, an
+HTTP error or a malformed reply it raises :class:`OffloadError` with a short ``reason``,
+and the decision loop flies its onboard NavNet result instead. With a
+:class:`~companion.link_shaper.LinkShaper`, each exchange is delayed by the trace's
+``bytes / bandwidth(t) + RTT`` (inside the deadline, as a slow link would be).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import aiohttp
+import numpy as np
+
+from companion.bandwidth import BandwidthEstimator
+from companion.caa import ControlState
+from companion.camera import CameraFrame
+from companion.link_shaper import LinkShaper
+from edge.jpeg import encode_jpeg
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class OffloadAction:
+    """``where`` "onboard" or "edge"; ``depth`` needs the edge (and an RGB frame);
+    ``quality`` the JPEG quality, one of 95, 80, 60."""
+
+    where: str = "onboard"
+    depth: bool = False
+    quality: int = 95
+
+
+class OffloadRule:
+    """The fixed rule: always the configured action (``onboard``, ``edge``, ``edge+depth``)."""
+
+    def __init__(self, rule: str, quality: int = 95) -> None:
+        if rule not in ("onboard", "edge", "edge+depth"):
+            raise ValueError(f"unknown offload rule {rule!r}")
+        self.action = OffloadAction("onboard" if rule == "onboard" else "edge",
+                                    rule == "edge+depth", quality)  # fmt: skip
+
+    def choose(
+        self, s: float | None, p: float | None, bandwidth_mbit_s: float | None
+    ) -> OffloadAction:
+        """The action for this decision, from the scheduler's state ⟨θ, p, w⟩ (unused by
+        the fixed rule; the learned scheduler reads it)."""
+        return self.action
+
+
+class OffloadError(Exception):
+    """The edge gave no usable answer in time; ``reason`` is a short label for logs
+    and counters: timeout, connection, http_<status>, bad_reply."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason, self.detail = reason, detail
+
+
+@dataclass(frozen=True)
+class EdgeReply:
+    s: float
+    p: float
+    occupancy: np.ndarray | None
+    command: dict
+    timings_ms: dict
+    batch_size: int
+    bytes_up: int
+    bytes_down: int
+    elapsed_s: float  # request start → reply parsed, shaping included
+
+
+@dataclass
+class OffloadStats:
+    sent: int = 0
+    answered: int = 0
+    fallbacks: dict[str, int] = field(default_factory=dict)
+
+    def fallback(self, reason: str) -> None:
+        self.fallbacks[reason] = self.fallbacks.get(reason, 0) + 1
+
+
+def encode_frame(frame: CameraFrame, action: OffloadAction) -> bytes:
+    """RGB JPEG when depth is wanted, else grayscale (a third of the pixels to send)."""
+    import cv2
+
+    image = frame.rgb if action.depth else cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
+    return encode_jpeg(image, action.quality)
+
+
+def parse_reply(
+    body: object, width: int, want_depth: bool
+) -> tuple[float, float, np.ndarray | None]:
+    """Validate the edge's JSON: s ∈ [-1, 1], p ∈ [0, 1], occupancy of ``width`` values
+    in [0, 1] when depth was asked for. Raises OffloadError("bad_reply")."""
+    try:
+        s, p = float(body["s"]), float(body["p"])  # type: ignore[index]
+        occ = body.get("occupancy")  # type: ignore[union-attr]
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise OffloadError("bad_reply", f"missing s / p: {exc}") from None
+    if not (math.isfinite(s) and -1.0 <= s <= 1.0 and math.isfinite(p) and 0.0 <= p <= 1.0):
+        raise OffloadError("bad_reply", f"s={s}, p={p} out of range")
+    if not want_depth:
+        return s, p, None
+    try:
+        grid = np.asarray(occ, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise OffloadError("bad_reply", "occupancy is not a list of numbers") from None
+    if grid.shape != (width,) or not np.all(np.isfinite(grid)) or grid.min() < 0 or grid.max() > 1:
+        raise OffloadError("bad_reply", f"occupancy must be {width} values in [0, 1]")
+    return s, p, grid
+
+
+class EdgeClient:
+    """One aiohttp session to the edge; ``navigate`` is the only call."""
+
+    def __init__(
+        self,
+        url: str,
+        token: str = "",
+        drone_id: str = "drone-1",
+        shaper: LinkShaper | None = None,
+        estimator: BandwidthEstimator | None = None,
+    ) -> None:
+        self.url = url.rstrip("/") + "/v1/navigate"
+        self.token, self.drone_id, self.shaper = token, drone_id, shaper
+        self.estimator = estimator or BandwidthEstimator()
+        self.stats = OffloadStats()
+        self._session: aiohttp.ClientSession | None = None
+        self._t0 = time.monotonic()
+
+    async def start(self) -> None:
+        if self._session is None:
+            headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
+            # A small pool, fresh connections after an edge restart: no stale keep-alives.
+            connector = aiohttp.TCPConnector(limit=4, keepalive_timeout=5.0)
+            self._session = aiohttp.ClientSession(headers=headers, connector=connector)
+            self._t0 = time.monotonic()
+
+    async def close(self) -> None:
+        if self._session is not None:
+            await self._session.close()
+            self._session = None
+
+    async def navigate(
+        self, frame: CameraFrame, action: OffloadAction, deadline_s: float,
+        prev: ControlState | None = None,
+    ) -> EdgeReply:  # fmt: skip
+        """Send ``frame`` and wait for the answer, all within ``deadline_s`` seconds."""
+        if self._session is None:
+            raise OffloadError("connection", "client not started")
+        t_start = time.monotonic()
+        body = await asyncio.to_thread(encode_frame, frame, action)
+        self.stats.sent += 1
+        try:
+            left = deadline_s - (time.monotonic() - t_start)
+            reply = await asyncio.wait_for(self._exchange(frame, action, body, prev, t_start), left)
+        except TimeoutError:
+            self.estimator.add_failure(len(body), time.monotonic() - t_start)
+            raise OffloadError("timeout", f"no answer within {deadline_s * 1e3:.0f} ms") from None
+        except aiohttp.ClientResponseError as exc:
+            raise OffloadError(f"http_{exc.status}", exc.message) from None
+        except (aiohttp.ClientError, OSError) as exc:
+            raise OffloadError("connection", str(exc) or type(exc).__name__) from None
+        self.stats.answered += 1
+        return reply
+
+    async def _exchange(
+        self, frame: CameraFrame, action: OffloadAction, body: bytes,
+        prev: ControlState | None, t_start: float,
+    ) -> EdgeReply:  # fmt: skip
+        params = {"drone": self.drone_id, "t": f"{frame.t_capture_s:.6f}",
+                  "depth": "1" if action.depth else "0"}  # fmt: skip
+        if prev is not None:
+            params.update(v=f"{prev.v_m_s:.6f}", theta=f"{prev.theta_rad:.6f}")
+        t_link = time.monotonic() - self._t0
+        # The reply is ~2 kB with an occupancy grid, ~0.4 kB without: charge that size.
+        up_delay, down_delay = (
+            self.shaper.exchange_delays(len(body), 2200 if action.depth else 400, t_link)
+            if self.shaper is not None else (0.0, 0.0)
+        )  # fmt: skip
+        if up_delay:
+            await asyncio.sleep(up_delay)
+        assert self._session is not None
+        async with self._session.post(
+            self.url, data=body, params=params, headers={"Content-Type": "image/jpeg"}
+        ) as resp:
+            raw = await resp.read()
+            if resp.status != 200:
+                raise OffloadError(f"http_{resp.status}", raw[:200].decode("utf-8", "replace"))
+            try:
+                payload = await resp.json(content_type=None)
+            except ValueError:
+                raise OffloadError("bad_reply", "not JSON") from None
+        if down_delay:
+            await asyncio.sleep(down_delay)
+        s, p, occupancy = parse_reply(payload, frame.rgb.shape[1], action.depth)
+        elapsed = time.monotonic() - t_start
+        timings = payload.get("timings_ms") or {}
+        server_s = float(timings.get("total", 0.0)) / 1e3 if isinstance(timings, dict) else 0.0
+        self.estimator.add(len(body) + len(raw), max(elapsed - server_s, 1e-4))
+        batch = int(payload.get("batch_size") or 1)
+        command = payload.get("command") or {}
+        return EdgeReply(s, p, occupancy, command, timings, batch, len(body), len(raw), elapsed)

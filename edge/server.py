@@ -1,0 +1,76 @@
+"""``codrone edge``: run the edge service until SIGINT / SIGTERM (what the systemd unit
+starts). Loads the settings (file, drop-ins, ``CODRONE_EDGE_*``, options), loads the
+models, serves, tells systemd ``READY=1`` once the models are loaded."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import signal
+
+from aiohttp import web
+
+from edge.config import EdgeSettings, load_edge_settings
+
+log = logging.getLogger(__name__)
+
+
+def add_edge_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="TOML settings file (a FILE.d/ folder beside it is read too)")
+    p.add_argument("--host", help="listen address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, help="listen port (default 8600)")
+    p.add_argument(
+        "--depth",
+        dest="depth_backend",
+        help="depth backend: standin[:FILE], hf:MODEL_OR_FOLDER, onnx:FILE, none",
+    )
+    p.add_argument("--navnet-weights", help="NavNet weights file (default: shipped gray)")
+    p.add_argument("--batch-wait-ms", type=float, help="micro-batch wait budget, ms")
+    p.add_argument("--max-batch", type=int, help="largest micro-batch")
+
+
+async def serve(settings: EdgeSettings, stop: asyncio.Event, navigator=None) -> None:
+    """Serve until ``stop`` is set. Model loading happens in the app's cleanup context."""
+    from edge.service import create_app
+
+    runner = web.AppRunner(create_app(settings, navigator), handle_signals=False)
+    await runner.setup()  # loads the models (bounded by load_timeout_s)
+    try:
+        site = web.TCPSite(runner, settings.host, settings.port)
+        await site.start()
+        log.info("edge listening on http://%s:%d", settings.host, settings.port)
+        with contextlib.suppress(Exception):
+            from companion.watchdog import ServiceNotifier
+
+            ServiceNotifier().ready(f"edge on {settings.host}:{settings.port}")
+        await stop.wait()
+    finally:
+        await asyncio.wait_for(runner.cleanup(), timeout=10.0)
+
+
+def run_edge_cli(args: argparse.Namespace) -> int:
+    from companion.settings import SettingsError
+
+    keys = ("host", "port", "depth_backend", "navnet_weights", "batch_wait_ms", "max_batch")
+    try:
+        settings = load_edge_settings(args.config, overrides={k: getattr(args, k) for k in keys})
+    except SettingsError as exc:
+        log.error("%s", exc)
+        return 2
+
+    async def main() -> int:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, stop.set)
+        try:
+            await serve(settings, stop)
+        except (OSError, TimeoutError, RuntimeError, ValueError) as exc:
+            log.error("edge failed: %s", exc)
+            return 2
+        return 0
+
+    return asyncio.run(main())
