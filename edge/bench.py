@@ -33,7 +33,7 @@ def add_bench_edge_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-depth", action="store_true", help="navigation only (gray JPEG)")
     p.add_argument("--depth", dest="depth_backend", default="standin", help="depth backend spec")
     p.add_argument("--navnet-weights", default="", help="NavNet weights (default: shipped)")
-    p.add_argument("--threads", type=int, default=2, help="torch threads on the edge")
+    p.add_argument("--threads", type=int, default=1, help="torch threads on the edge")
     p.add_argument("--json", default=None, help="write the figures here")
 
 
@@ -154,7 +154,7 @@ def bench_edge(
     depth: bool = True,
     depth_backend: str = "standin",
     navnet_weights: str = "",
-    threads: int = 2,
+    threads: int = 1,
 ) -> dict:
     """Run every (N, mode); returns ``{"config", "runs", "ratios"}``."""
     from edge.config import EdgeSettings

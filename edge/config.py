@@ -30,7 +30,7 @@ class EdgeSettings:
     navnet_weights: str = ""
     depth_backend: str = "standin"
     depth_input_size: int = 518
-    torch_threads: int = 2
+    torch_threads: int = 1  # 1 on a shared CPU: oversubscribed threads spin (see docs)
     load_timeout_s: float = 300.0
     # Limits: request body (bytes), image sides (px), processing time per request (s).
     max_body_bytes: int = 2_000_000

@@ -123,3 +123,20 @@ def test_contract_catches_a_wrong_size_backend():
 def test_unknown_backend_spec():
     with pytest.raises(DepthBackendError, match="unknown depth backend"):
         make_backend("midas")
+
+
+def test_short_training_run_writes_loadable_weights_metrics_and_plot(tmp_path):
+    import json
+
+    from edge.training.train_depth import main
+
+    out = tmp_path / "standin.pt"
+    argv = ["--epochs", "1", "--frames-per-world", "6", "--train-worlds", "2",
+            "--test-worlds", "1", "--test-frames-per-world", "4", "--threads", "1",
+            "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    metrics = json.loads(out.with_name("standin_metrics.json").read_text())
+    assert metrics["model"].startswith("stand-in for Depth Anything V2")
+    assert 0.0 <= metrics["delta_1_25"] <= 1.0 and metrics["abs_rel"] > 0.0
+    assert out.with_name("standin_loss.png").stat().st_size > 1000
+    check_depth_backend(make_backend(f"standin:{out}"))

@@ -5,10 +5,10 @@ Loss: L1 on log depth, with the rows at flight altitude (what DEGAGE reads) weig
 brightness / contrast jitter. Adam with a cosine-decayed learning rate. Held-out metrics
 (:func:`depth_metrics`) at the camera's 200×200 on worlds never trained on.
 
-Reproduce the shipped weights (≈ 15 min on 2 CPU cores)::
+Reproduce the shipped weights (≈ 14 min on 2 CPU cores; edge/weights/README.md)::
 
-    .venv/bin/python -m edge.training.train_depth --epochs 8 \\
-        --out edge/weights/standin_depth.pt --metrics edge/weights/standin_depth_metrics.json
+    .venv/bin/python -m edge.training.train_depth --epochs 5 --frames-per-world 60 \\
+        --test-frames-per-world 30 --out out/depth/standin_depth.pt
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def _band_weights(size: int, band_weight: float) -> torch.Tensor:
 
 def train(
     data: dict[str, np.ndarray],
-    epochs: int = 14,
+    epochs: int = 5,
     batch_size: int = 32,
     lr: float = 2e-3,
     band_weight: float = 3.0,
@@ -173,11 +173,11 @@ def plot_history(history: dict[str, list[float]], path: str | Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--epochs", type=int, default=8)
-    ap.add_argument("--frames-per-world", type=int, default=90)
+    ap.add_argument("--epochs", type=int, default=5)
+    ap.add_argument("--frames-per-world", type=int, default=60)
     ap.add_argument("--train-worlds", type=int, default=len(TRAIN_SEEDS))
     ap.add_argument("--test-worlds", type=int, default=len(TEST_SEEDS))
-    ap.add_argument("--test-frames-per-world", type=int, default=40)
+    ap.add_argument("--test-frames-per-world", type=int, default=30)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default="out/depth/standin_depth.pt")
     ap.add_argument("--metrics", default=None, help="metrics JSON (default: beside --out)")
