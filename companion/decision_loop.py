@@ -118,7 +118,6 @@ class DecisionLoop:
             edge_decision, reason = await self._finish_offload(edge_task, frame)
             if edge_decision is not None:
                 decision, source = edge_decision, "edge"
-                self.stats.edge_decisions += 1
         if decision is None or not self.navigating:
             return
         try:
@@ -133,6 +132,7 @@ class DecisionLoop:
         command = velocity_command(self._state, self.control)
         sent = self.streamer.submit(command)
         self.stats.decisions += 1
+        self.stats.edge_decisions += source == "edge"
         extra = {"source": source, "offload_reason": reason, "window_risk": risk}
         task = asyncio.create_task(self._log_when_sent(frame, decision, command, sent, extra))
         self._pending_logs.add(task)

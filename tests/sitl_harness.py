@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -158,3 +159,49 @@ async def running(app: CompanionApp):
         app.stop_requested.set()
         code = await asyncio.wait_for(task, timeout=60.0)
         assert code == 0
+
+
+@dataclass
+class EdgeProcess:
+    """A ``codrone edge`` process on loopback, as the systemd unit would run it."""
+
+    proc: subprocess.Popen
+    port: int
+    log_path: Path
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    async def wait_ready(self, timeout_s: float = 90.0) -> None:
+        import aiohttp
+
+        deadline = time.monotonic() + timeout_s
+        async with aiohttp.ClientSession() as session:
+            while time.monotonic() < deadline:
+                if self.proc.poll() is not None:
+                    raise AssertionError(f"edge exited; log:\n{self.log_path.read_text()}")
+                try:
+                    async with session.get(
+                        f"{self.url}/readyz", timeout=aiohttp.ClientTimeout(total=1.0)
+                    ) as r:
+                        if r.status == 200:
+                            return
+                except (aiohttp.ClientError, TimeoutError):
+                    pass
+                await asyncio.sleep(0.2)
+        raise AssertionError(f"edge not ready in {timeout_s} s; log:\n{self.log_path.read_text()}")
+
+    def kill(self) -> None:
+        """SIGKILL: the edge vanishes mid-request, as a crashed server would."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def start_edge(tmp_path: Path, port: int, token: str, *extra: str) -> EdgeProcess:
+    log_path = tmp_path / f"edge-{port}-{time.monotonic_ns()}.log"
+    env = {**os.environ, "CODRONE_EDGE_TOKEN": token}
+    cmd = [sys.executable, "-m", "codrone.cli", "edge", "--port", str(port), *extra]
+    proc = subprocess.Popen(cmd, stdout=log_path.open("w"), stderr=subprocess.STDOUT, env=env)
+    return EdgeProcess(proc, port, log_path)
