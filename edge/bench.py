@@ -5,9 +5,10 @@ Frames are real: rendered once by :class:`sitl_bridge.sim.SimCore` along a gener
 and JPEG-encoded (RGB at quality 80 with depth, grayscale at 95 without). The edge runs in
 this process on 127.0.0.1 (a free port), with the shipped NavNet and the configured depth
 backend, loaded once and shared by both modes: ``batched`` (max_batch 16, 5 ms wait) and
-``unbatched`` (max_batch 1). Each drone sends one request every 100 ms (waiting for the
-previous answer; a late drone re-anchors rather than bursts) for ``--seconds``; every
-request is bounded by a 2 s timeout. Reported per (N, mode): replies per second, p50 / p99
+``unbatched`` (max_batch 1). Drone d of N starts at phase d/N of the 100 ms period (drones
+are not in lockstep), then sends one request every 100 ms (waiting for the previous
+answer; a late drone re-anchors rather than bursts) for ``--seconds``; every request is
+bounded by a 2 s timeout. Reported per (N, mode): replies per second, p50 / p99
 latency (client side, ms), errors, mean batch size; and per N the batched / unbatched
 throughput and p99 ratios.
 """
@@ -61,8 +62,12 @@ def sim_jpegs(count: int = 30, depth: bool = True, seed: int = 0) -> list[bytes]
     return out
 
 
-async def _drone(session, url, drone, frames, depth, rate_hz, until, lat, errors) -> None:
+async def _drone(
+    session, url, drone, frames, depth, rate_hz, until, lat, errors, phase: float = 0.0
+) -> None:
     period = 1.0 / rate_hz
+    # Drones are not in lockstep: each starts at its own phase of the period.
+    await asyncio.sleep(phase * period)
     next_at = time.monotonic()
     i = 0
     while time.monotonic() < until:
@@ -108,7 +113,7 @@ async def _run_mode(navigator, n: int, mode: str, frames, depth, seconds, rate_h
         batch_wait_ms=5.0 if batch > 1 else 0.0,
         request_timeout_s=REQUEST_TIMEOUT_S,
     )
-    runner = web.AppRunner(create_app(settings, navigator), handle_signals=False)
+    runner = web.AppRunner(create_app(settings, navigator), handle_signals=False, access_log=None)
     await runner.setup()
     try:
         site = web.TCPSite(runner, "127.0.0.1", 0)
@@ -124,11 +129,9 @@ async def _run_mode(navigator, n: int, mode: str, frames, depth, seconds, rate_h
             t0 = time.monotonic()
             until = t0 + seconds
             await asyncio.gather(
-                *(
-                    _drone(session, url, d, frames, depth, rate_hz, until, lat, errors)
-                    for d in range(n)
-                )
-            )
+                *(_drone(session, url, d, frames, depth, rate_hz, until, lat, errors, d / n)
+                  for d in range(n))
+            )  # fmt: skip
             wall = time.monotonic() - t0
     finally:
         await asyncio.wait_for(runner.cleanup(), timeout=10.0)

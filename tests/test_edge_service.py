@@ -181,3 +181,15 @@ def test_settings_layers(tmp_path):
     cfg.write_text("[edge]\nport = 9000\nbatch_wait_ms = 2.0\n")
     s = load_edge_settings(cfg, environ={"CODRONE_EDGE_TOKEN": "abc"}, overrides={"port": 9100})
     assert (s.port, s.batch_wait_ms, s.token) == (9100, 2.0, "abc")
+
+
+async def test_bench_runs_both_modes_and_stops_by_itself():
+    from edge.bench import _run_mode
+
+    frames = [encode_jpeg(rgb_frame(i), 80) for i in range(3)]
+    for mode in ("batched", "unbatched"):
+        run = await _run_mode(navigator(), 3, mode, frames, True, seconds=0.5, rate_hz=10.0)
+        assert run["replies"] >= 3 and run["errors"] == 0
+        assert run["p99_ms"] >= run["p50_ms"] > 0
+        if mode == "unbatched":
+            assert run["mean_batch"] == 1.0
