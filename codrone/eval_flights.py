@@ -4,7 +4,9 @@ Each flight is :func:`sitl_bridge.sim_flight.fly` — the same SimCore physics a
 the same :mod:`companion.caa` control law as the real-time stack — for one (policy,
 speed, seed). Policies: ``expert`` (privileged, reads the world), ``simple`` (the spine's
 ``sim-simple`` stand-in on ground-truth depth), ``navnet`` and ``navnet-rgb`` (the
-shipped weights). The JSON holds one record per flight and an aggregate per
+shipped weights), ``navnet+depth`` (NavNet + the stand-in depth network, a stand-in for
+Depth Anything V2, + DEGAGE + CAA) and ``navnet+gtdepth`` (the same on the simulator's
+true depth: the oracle). The JSON holds one record per flight and an aggregate per
 (policy, speed)::
 
     codrone eval flights --policy navnet --difficulty medium --seeds 1000-1009 \\
@@ -21,8 +23,9 @@ from typing import Any
 
 from tqdm import tqdm
 
-POLICY_CHOICES = ("expert", "simple", "navnet", "navnet-rgb")
-_REGISTRY_NAME = {"simple": "sim-simple", "navnet": "navnet", "navnet-rgb": "navnet-rgb"}
+POLICY_CHOICES = ("expert", "simple", "navnet", "navnet-rgb", "navnet+depth", "navnet+gtdepth")
+_REGISTRY_NAME = {"simple": "sim-simple", "navnet": "navnet", "navnet-rgb": "navnet-rgb",
+                  "navnet+depth": "navnet+depth", "navnet+gtdepth": "navnet+gtdepth"}  # fmt: skip
 
 
 def add_eval_arguments(p: argparse.ArgumentParser) -> None:
@@ -101,15 +104,17 @@ def run_flights(
 
 def format_runs(result: dict[str, Any]) -> str:
     """One line per (policy, speed): mean / min / max distance and end reasons."""
-    lines = [f"{'policy':11s} {'V m/s':>5s} {'mean m':>7s} {'min m':>7s} {'max m':>7s}  ends"]
+    lines = [f"{'policy':14s} {'V m/s':>5s} {'mean m':>7s} {'min m':>7s} {'max m':>7s} "
+             f"{'QoN':>5s}  ends"]  # fmt: skip
     for run in result["runs"]:
         agg = run["aggregate"]
         if not agg.get("flights"):
             continue
         d = agg["distance_m"]
         ends = ", ".join(f"{k} {n}" for k, n in agg["end_reasons"].items())
-        lines.append(f"{run['policy']:11s} {run['speed_m_s']:5.1f} {d['mean']:7.1f} "
-                     f"{d['min']:7.1f} {d['max']:7.1f}  {ends}")  # fmt: skip
+        qon = agg.get("qon") or {"mean": float("nan")}
+        lines.append(f"{run['policy']:14s} {run['speed_m_s']:5.1f} {d['mean']:7.1f} "
+                     f"{d['min']:7.1f} {d['max']:7.1f} {qon['mean']:5.3f}  {ends}")  # fmt: skip
     return "\n".join(lines)
 
 

@@ -115,10 +115,26 @@ def _navnet_rgb() -> Policy:
     return NavNetPolicy("rgb")
 
 
+def _navnet_depth() -> Policy:
+    # NavNet + the stand-in depth network (a stand-in for Depth Anything V2) + DEGAGE.
+    from edge.assisted import navnet_with_depth
+
+    return navnet_with_depth("standin")
+
+
+def _navnet_gtdepth() -> Policy:
+    # NavNet + the simulator's true depth + DEGAGE: the oracle (simulator only).
+    from edge.assisted import navnet_with_depth
+
+    return navnet_with_depth("gt")
+
+
 POLICIES = {
     SimDepthSimplePolicy.name: SimDepthSimplePolicy,
     "navnet": _navnet_gray,  # CoDrone's grayscale NavNet, shipped weights
     "navnet-rgb": _navnet_rgb,  # the AdaDrone baseline: same network on RGB
+    "navnet+depth": _navnet_depth,  # occupancy in the decision; CAA refines the speed
+    "navnet+gtdepth": _navnet_gtdepth,  # the oracle: ground-truth depth
 }
 
 

@@ -3,13 +3,17 @@ stack, as fast as the CPU allows.
 
 :func:`fly` takes off to the cruise altitude with a position setpoint (the way the
 companion's takeoff does, minus MAVLink), then every decision period: newest camera frame
-→ ``policy.decide`` → :func:`companion.caa.low_pass` → :func:`companion.caa.velocity_command`
+→ ``policy.decide`` → :func:`companion.caa.caa` (the low-pass filter, plus the occupancy
+window when the decision carries a DEGAGE grid) → :func:`companion.caa.velocity_command`
 → ``vehicle.set_velocity_body``. The flight clock (and the time limit) starts when the
 takeoff ends; ``distance_m`` is arc length along the road from the start.
 
 A decision may act late: with ``decision_latency_s`` > 0 the command computed on the frame
 captured at time t is applied at t + latency (the vehicle keeps the previous command in
 between), so latency models (onboard compute, offloading) can plug in here.
+
+``qon`` is Eq. 2 (:mod:`sitl_bridge.qon`): the share of decisions whose commanded
+direction had ≥ 3 m of true depth, read from the newest render when the command is applied.
 
 End reasons: the core's ``collision`` / ``deviation``, ``time_limit``, and ``stopped``
 when the drone gains less than ``stop_progress_m`` of road in ``stop_window_s``.
@@ -25,6 +29,7 @@ from companion import caa
 from companion.camera import CameraFrame
 from companion.policy import Policy
 from sitl_bridge.camera import Frame
+from sitl_bridge.qon import QonMeter
 from sitl_bridge.sim import END_STOPPED, END_TIME_LIMIT, SimConfig, SimCore
 from sitl_bridge.world import WorldSpec
 
@@ -46,6 +51,7 @@ class FlightRecord:
     decisions: int
     decision_latency_ms: float
     max_abs_lateral_m: float
+    qon: float = math.nan
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -79,6 +85,7 @@ def fly(
     sim_config: SimConfig | None = None,
     stop_window_s: float = 30.0,
     stop_progress_m: float = 1.0,
+    caa_params: caa.CaaParams | None = None,
 ) -> FlightRecord:
     """Fly ``policy`` through ``world`` for up to ``time_limit_s`` sim seconds.
 
@@ -96,7 +103,8 @@ def fly(
         period = 1.0 / decision_hz
         latency_steps = round(decision_latency_s / sim.dt_s)
         state = caa.ControlState()
-        pending: deque[tuple[int, caa.VelocityCommand]] = deque()
+        pending: deque[tuple[int, caa.VelocityCommand, float]] = deque()
+        qon_meter = QonMeter()
         progress: deque[tuple[float, float]] = deque([(0.0, 0.0)])
         # The first decision waits for the camera's next capture (<= 1 / rate_hz, hovering).
         frame: Frame | None = None
@@ -112,11 +120,14 @@ def fly(
                 if observe is not None:
                     observe(truth)
                 decision = policy.decide(to_camera_frame(frame))
-                state = caa.low_pass(state, decision.s, decision.p, control)
-                pending.append((step + latency_steps, caa.velocity_command(state, control)))
+                state = caa.caa(state, decision.s, decision.p, decision.occupancy, control,
+                                caa_params)  # fmt: skip
+                cmd = caa.velocity_command(state, control)
+                pending.append((step + latency_steps, cmd, decision.s))
                 decisions += 1
             while pending and pending[0][0] <= step:
-                cmd = pending.popleft()[1]
+                _, cmd, s_cmd = pending.popleft()
+                qon_meter.add(frame.depth_m, s_cmd)  # type: ignore[union-attr]
                 sim.vehicle.set_velocity_body(cmd.forward_m_s, 0.0, 0.0, cmd.yaw_rate_rad_s)
             result = sim.step()
             step += 1
@@ -143,6 +154,7 @@ def fly(
             decisions=decisions,
             decision_latency_ms=1e3 * decision_latency_s,
             max_abs_lateral_m=float(max_lat),
+            qon=qon_meter.value,
         )
 
 
@@ -151,6 +163,7 @@ def aggregate(records: list[FlightRecord]) -> dict:
     if not records:
         return {"flights": 0}
     d = [r.distance_m for r in records]
+    q = [r.qon for r in records if math.isfinite(r.qon)]
     reasons: dict[str, int] = {}
     for r in records:
         reasons[r.end_reason] = reasons.get(r.end_reason, 0) + 1
@@ -160,4 +173,5 @@ def aggregate(records: list[FlightRecord]) -> dict:
         "end_reasons": dict(sorted(reasons.items())),
         "no_collision_share": sum(r.end_reason != "collision" for r in records) / len(records),
         "mean_duration_s": sum(r.duration_s for r in records) / len(records),
+        "qon": {"mean": sum(q) / len(q), "min": min(q), "max": max(q)} if q else None,
     }

@@ -50,3 +50,37 @@ def test_qon_share():
 def test_non_finite_steering_raises():
     with pytest.raises(ValueError):
         direction_column(math.nan, 200)
+
+
+class StraightAhead:
+    """Test double for NavNet: always straight ahead, no collision expected."""
+
+    def predict(self, rgb):
+        return 0.0, 0.0
+
+
+@pytest.mark.parametrize("with_depth", [False, True])
+def test_caa_with_true_depth_stops_before_a_wall_that_navnet_flies_into(with_depth):
+    from companion.caa import ControlParams
+    from edge.assisted import DepthAssistedPolicy
+    from edge.depth.ground_truth import GroundTruthDepthBackend
+    from sitl_bridge.sim_flight import fly
+    from sitl_bridge.world import wall_world
+
+    class Blind:
+        name = "straight"
+
+        def decide(self, frame):
+            from companion.policy import NavDecision
+
+            return NavDecision(0.0, 0.0)
+
+    policy = (DepthAssistedPolicy(StraightAhead(), GroundTruthDepthBackend(), "straight+gt")
+              if with_depth else Blind())  # fmt: skip
+    record = fly(wall_world(15.0), policy, ControlParams(v_max_m_s=2.0), time_limit_s=20.0,
+                 stop_window_s=5.0)  # fmt: skip
+    if with_depth:
+        assert record.end_reason == "stopped" and record.distance_m < 14.0
+        assert record.qon > 0.9  # it stopped before the wall came within 3 m
+    else:
+        assert record.end_reason == "collision"
