@@ -53,7 +53,7 @@ class OffloadRule:
                                     rule == "edge+depth", quality)  # fmt: skip
 
     def choose(
-        self, s: float | None, p: float | None, bandwidth_mbit_s: float | None
+        self, theta_rad: float | None, p: float | None, bandwidth_mbit_s: float | None
     ) -> OffloadAction:
         """The action for this decision, from the scheduler's state ⟨θ, p, w⟩ (unused by
         the fixed rule; the learned scheduler reads it)."""
