@@ -89,7 +89,9 @@ def test_a_wrongly_shaped_tensor_is_refused_and_the_file_named(tmp_path):
     blob = torch.load(path, weights_only=True)
     blob["state_dict"]["steer.weight"] = torch.zeros(1, 10)
     torch.save(blob, path)
-    with pytest.raises(NavNetLoadError, match=r"shape\.pt.*(size|shape)"):
+    with pytest.raises(
+        NavNetLoadError, match=r"(?s)shape\.pt does not fit.*size mismatch for steer.weight"
+    ):
         load_navnet(path)
 
 
