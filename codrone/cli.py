@@ -67,7 +67,32 @@ def _run_companion(args: argparse.Namespace) -> int:
     except (SettingsError, ValueError) as exc:
         logging.getLogger("codrone").error("%s", exc)
         return 2
-    return asyncio.run(app.run())
+
+    async def run_then_arm_exit_guard() -> int:
+        code = await app.run()
+        # The vehicle is safe and the logs are closed. If a MAVSDK call stuck in a worker
+        # thread would keep the interpreter from exiting, exit anyway: a service that
+        # never exits cannot be restarted by systemd.
+        _exit_guard(code, after_s=10.0)
+        return code
+
+    return asyncio.run(run_then_arm_exit_guard())
+
+
+def _exit_guard(code: int, after_s: float) -> None:
+    import os
+    import threading
+
+    def force_exit() -> None:
+        logging.getLogger("codrone").warning(
+            "still shutting down %.0f s after the companion finished: exiting now", after_s
+        )
+        logging.shutdown()
+        os._exit(code)
+
+    timer = threading.Timer(after_s, force_exit)
+    timer.daemon = True
+    timer.start()
 
 
 def _add_sitl(sub: argparse._SubParsersAction) -> None:

@@ -33,6 +33,7 @@ from companion.offload import EdgeClient, OffloadRule
 from companion.policy import Policy, make_policy
 from companion.setpoints import Guard, SetpointStreamer
 from companion.settings import CompanionSettings
+from companion.tasks import cancel_and_wait
 from companion.vehicle_link import VehicleLink, VehicleLinkError
 from companion.watchdog import ServiceNotifier
 
@@ -219,11 +220,7 @@ class CompanionApp:
         log.info("landed and disarmed" if t.armed is False else "landing not confirmed")
 
     async def _close(self) -> None:
-        for task in self._tasks:
-            task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
+        await cancel_and_wait(self._tasks)
         self._tasks.clear()
         await self.camera.close()
         if self.edge is not None:
@@ -233,4 +230,5 @@ class CompanionApp:
 
     async def _sleep_or_stop(self, seconds: float) -> None:
         with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(self.stop_requested.wait(), timeout=seconds)
+            async with asyncio.timeout(seconds):
+                await self.stop_requested.wait()

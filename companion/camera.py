@@ -25,6 +25,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
+from companion.tasks import cancel_and_wait
 from sitl_bridge import camera_wire
 
 log = logging.getLogger(__name__)
@@ -91,12 +92,12 @@ class SitlCameraSource:
         while True:
             writer = None
             try:
-                reader, writer = await asyncio.wait_for(
-                    asyncio.open_connection(self.host, self.port), timeout=2.0
-                )
+                async with asyncio.timeout(2.0):
+                    reader, writer = await asyncio.open_connection(self.host, self.port)
                 log.info("camera feed connected to %s:%d", self.host, self.port)
                 while True:
-                    wire = await asyncio.wait_for(camera_wire.read_frame(reader), timeout=5.0)
+                    async with asyncio.timeout(5.0):
+                        wire = await camera_wire.read_frame(reader)
                     frame = CameraFrame(wire.seq, wire.t_wall_s, wire.rgb, wire.depth_m)
                     try:
                         validate_frame(frame)
@@ -121,9 +122,7 @@ class SitlCameraSource:
 
     async def close(self) -> None:
         if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
+            await cancel_and_wait([self._task])
             self._task = None
 
 
@@ -169,9 +168,7 @@ class OpenCVCameraSource:
 
     async def close(self) -> None:
         if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
+            await cancel_and_wait([self._task])
         if self._capture is not None:
             await asyncio.to_thread(self._capture.release)
 

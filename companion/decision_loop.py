@@ -155,7 +155,8 @@ class DecisionLoop:
         plus a guard in case the task outlives it."""
         client = self.offload[1]  # type: ignore[index]
         try:
-            reply = await asyncio.wait_for(task, timeout=self.deadline_s + 0.05)
+            async with asyncio.timeout(self.deadline_s + 0.05):
+                reply = await task
         except OffloadError as exc:
             reason = exc.reason
         except TimeoutError:
@@ -173,7 +174,8 @@ class DecisionLoop:
         self, frame, decision, command, sent: asyncio.Future[float], extra: dict
     ) -> None:
         try:
-            t_sent = await asyncio.wait_for(sent, timeout=1.0)
+            async with asyncio.timeout(1.0):
+                t_sent = await sent
             latency_ms = (t_sent - frame.t_capture_s) * 1000.0
         except (TimeoutError, asyncio.CancelledError):
             latency_ms = None  # superseded or never sent: nothing to measure

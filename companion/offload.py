@@ -166,7 +166,8 @@ class EdgeClient:
         self.stats.sent += 1
         try:
             left = deadline_s - (time.monotonic() - t_start)
-            reply = await asyncio.wait_for(self._exchange(frame, action, body, prev, t_start), left)
+            async with asyncio.timeout(left):
+                reply = await self._exchange(frame, action, body, prev, t_start)
         except TimeoutError:
             self.estimator.add_failure(len(body), time.monotonic() - t_start)
             raise OffloadError("timeout", f"no answer within {deadline_s * 1e3:.0f} ms") from None

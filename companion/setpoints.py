@@ -108,7 +108,8 @@ class SetpointStreamer:
         while True:
             timeout = max(0.0, next_at - self.clock())
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), timeout=timeout)
+                async with asyncio.timeout(timeout):
+                    await self._wake.wait()
             self._wake.clear()
             await self._tick()
             next_at = max(next_at + self.period_s, self.clock() - self.period_s)

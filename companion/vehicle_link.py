@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import threading
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
@@ -22,6 +23,8 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityBodyYawspeed
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
+
+from companion.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -65,7 +68,8 @@ class VehicleLink:
 
     async def _bounded(self, what: str, call: Awaitable[T], timeout_s: float | None = None) -> T:
         try:
-            return await asyncio.wait_for(call, timeout=timeout_s or self.command_timeout_s)
+            async with asyncio.timeout(timeout_s or self.command_timeout_s):
+                return await call
         except TimeoutError:
             raise VehicleLinkError(
                 f"{what}: no answer within {timeout_s or self.command_timeout_s:.1f} s"
@@ -184,14 +188,25 @@ class VehicleLink:
     async def disarm(self) -> None:
         await self._bounded("disarm", self._action.disarm())
 
-    async def close(self) -> None:
-        for task in self._tasks:
-            task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+    async def close(self, timeout_s: float = 5.0) -> None:
+        await cancel_and_wait(self._tasks)
         self._tasks.clear()
         if self._mavsdk is not None:
-            with contextlib.suppress(Exception):
-                self._mavsdk.destroy()
-            self._mavsdk = None
+            mavsdk, self._mavsdk = self._mavsdk, None
+            # MAVSDK's destroy joins its own threads; on a loaded host it has been seen to
+            # take long. Run it off the loop, bounded, so shutdown never hangs on it.
+            loop = asyncio.get_running_loop()
+            done = asyncio.Event()
+
+            def destroy() -> None:
+                with contextlib.suppress(Exception):
+                    mavsdk.destroy()
+                with contextlib.suppress(RuntimeError):  # the loop may be gone already
+                    loop.call_soon_threadsafe(done.set)
+
+            threading.Thread(target=destroy, name="mavsdk-destroy", daemon=True).start()
+            try:
+                async with asyncio.timeout(timeout_s):
+                    await done.wait()
+            except TimeoutError:
+                log.warning("MAVSDK did not shut down within %.0f s; leaving it", timeout_s)
