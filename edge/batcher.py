@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
-import contextlib
 import logging
 import time
 from collections.abc import Callable, Sequence
 from typing import Generic, TypeVar
+
+from companion.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
 
@@ -50,9 +51,7 @@ class MicroBatcher(Generic[In, Out]):
 
     async def close(self) -> None:
         if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
+            await cancel_and_wait([self._task])
             self._task = None
         while not self._queue.empty():
             _, fut = self._queue.get_nowait()
@@ -81,7 +80,10 @@ class MicroBatcher(Generic[In, Out]):
                         batch.append(self._queue.get_nowait())
                     break
                 try:
-                    batch.append(await asyncio.wait_for(self._queue.get(), timeout=left))
+                    # asyncio.timeout, not wait_for: 3.11's wait_for can swallow a cancel
+                    # that lands as the get completes, and then close() would hang.
+                    async with asyncio.timeout(left):
+                        batch.append(await self._queue.get())
                 except TimeoutError:
                     break
             live = [(item, fut) for item, fut in batch if not fut.done()]  # caller gave up

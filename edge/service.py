@@ -137,13 +137,15 @@ async def navigate(request: web.Request) -> web.Response:
     body = await request.read()  # client_max_size bounds it (413)
     t0 = time.perf_counter()
     try:
-        image = await asyncio.wait_for(
-            asyncio.to_thread(decode_jpeg, body, settings.max_width_px, settings.max_height_px,
-                              settings.min_side_px),
-            timeout=settings.request_timeout_s,
-        )  # fmt: skip
+        async with asyncio.timeout(settings.request_timeout_s):
+            image = await asyncio.to_thread(
+                decode_jpeg, body, settings.max_width_px, settings.max_height_px,
+                settings.min_side_px,
+            )  # fmt: skip
     except ImageError as exc:
         raise RequestError(400, "bad_image", str(exc)) from None
+    except TimeoutError:
+        raise RequestError(503, "overloaded", "decode took longer than request_timeout_s") from None
     t_decode = (time.perf_counter() - t0) * 1e3
     if want_depth and image.ndim != 3:
         raise RequestError(422, "depth_needs_rgb", "depth needs an RGB frame; this one is gray")
@@ -153,9 +155,8 @@ async def navigate(request: web.Request) -> web.Response:
     t1 = time.perf_counter()
     with metrics.in_flight.track_inprogress():
         try:
-            result: NavResult = await asyncio.wait_for(
-                state.batcher.submit(job), timeout=settings.request_timeout_s
-            )
+            async with asyncio.timeout(settings.request_timeout_s):
+                result: NavResult = await state.batcher.submit(job)
         except TimeoutError:
             raise RequestError(503, "overloaded", "no result within request_timeout_s") from None
     t_batch = (time.perf_counter() - t1) * 1e3
