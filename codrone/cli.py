@@ -35,7 +35,7 @@ def _add_companion(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", help="TOML settings file (a FILE.d/ folder beside it is read too)")
     p.add_argument("--connection", dest="connection_url", help="MAVSDK URL, udpin://0.0.0.0:14540")
     p.add_argument("--camera", dest="camera_url", help="sitl://HOST:PORT or an OpenCV source")
-    p.add_argument("--policy", help="navigation policy (sim-simple)")
+    p.add_argument("--policy", help="navigation policy: navnet (default), navnet-rgb, sim-simple")
     p.add_argument(
         "--autostart",
         action="store_const",

@@ -40,7 +40,7 @@ class CompanionSettings:
     camera_url: str = "sitl://127.0.0.1:5600"
     frame_max_age_s: float = 0.5  # older frames are not used for a decision
     # Navigation.
-    policy: str = "sim-simple"
+    policy: str = "navnet"  # the shipped grayscale NavNet; see companion/policy.py
     decision_hz: float = 10.0
     setpoint_hz: float = 30.0  # MAVSDK also re-sends at 20 Hz; this keeps ours fresh
     cruise_altitude_m: float = 2.0

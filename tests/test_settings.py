@@ -22,7 +22,7 @@ def test_layers_apply_in_order_file_dropins_env_cli(tmp_path):
     assert settings.autostart is True  # environment
     assert settings.decision_hz == 12.0  # command line beats the environment
     assert settings.camera_url == "/dev/video0"
-    assert settings.policy == "sim-simple"  # None on the command line means "not given"
+    assert settings.policy == "navnet"  # None on the command line means "not given"
 
 
 @pytest.mark.parametrize(
