@@ -95,20 +95,28 @@ def _exit_guard(code: int, after_s: float) -> None:
     timer.start()
 
 
-def _add_sitl(sub: argparse._SubParsersAction) -> None:
-    from sitl_bridge.bridge import add_sitl_arguments, run_sitl_cli
+def _wanted(command: str, selected: str | None) -> bool:
+    """Whether to build ``command``'s options: its module may be heavy (PyBullet,
+    matplotlib, transformers), and the companion on the drone must not import them."""
+    return selected is None or selected == command
 
+
+def _add_sitl(sub: argparse._SubParsersAction, selected: str | None) -> None:
     p = sub.add_parser("sitl", help="run the PyBullet SITL bridge")
-    add_sitl_arguments(p)
-    p.set_defaults(func=run_sitl_cli)
+    if _wanted("sitl", selected):
+        from sitl_bridge.bridge import add_sitl_arguments, run_sitl_cli
+
+        add_sitl_arguments(p)
+        p.set_defaults(func=run_sitl_cli)
 
 
-def _add_edge(sub: argparse._SubParsersAction) -> None:
-    from edge.server import add_edge_arguments, run_edge_cli
-
+def _add_edge(sub: argparse._SubParsersAction, selected: str | None) -> None:
     p = sub.add_parser("edge", help="run the edge navigation service")
-    add_edge_arguments(p)
-    p.set_defaults(func=run_edge_cli)
+    if _wanted("edge", selected):
+        from edge.server import add_edge_arguments, run_edge_cli
+
+        add_edge_arguments(p)
+        p.set_defaults(func=run_edge_cli)
 
 
 def _run_bench_edge(args: argparse.Namespace) -> int:
@@ -117,15 +125,16 @@ def _run_bench_edge(args: argparse.Namespace) -> int:
     return run_bench_edge_cli(args)
 
 
-def _add_demo(sub: argparse._SubParsersAction) -> None:
-    from codrone.demo import add_demo_arguments, run_demo_cli
-
+def _add_demo(sub: argparse._SubParsersAction, selected: str | None) -> None:
     p = sub.add_parser("demo", help="fly the full stack in SITL and write summary.json")
-    add_demo_arguments(p)
-    p.set_defaults(func=run_demo_cli)
+    if _wanted("demo", selected):
+        from codrone.demo import add_demo_arguments, run_demo_cli
+
+        add_demo_arguments(p)
+        p.set_defaults(func=run_demo_cli)
 
 
-def _add_bench(sub: argparse._SubParsersAction) -> None:
+def _add_bench(sub: argparse._SubParsersAction, selected: str | None) -> None:
     p = sub.add_parser("bench", help="benchmarks that print figures")
     bench = p.add_subparsers(dest="bench", required=True)
     sim = bench.add_parser("sim", help="simulated-time core: sim seconds per wall second")
@@ -138,10 +147,11 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     nav.add_argument("--no-onnx", action="store_true", help="skip the onnxruntime timings")
     nav.add_argument("--json", default=None, help="write the figures here")
     nav.set_defaults(func=_run_bench_nav)
-    from edge.bench import add_bench_edge_arguments
-
     edge = bench.add_parser("edge", help="simulated drones at 10 Hz against a local edge")
-    add_bench_edge_arguments(edge)
+    if _wanted("bench", selected):
+        from edge.bench import add_bench_edge_arguments
+
+        add_bench_edge_arguments(edge)
     edge.set_defaults(func=_run_bench_edge)
 
 
@@ -211,13 +221,14 @@ def _run_train_evaluate(args: argparse.Namespace) -> int:
     return run_evaluate_cli(args)
 
 
-def _add_eval(sub: argparse._SubParsersAction) -> None:
-    from codrone.eval_flights import add_eval_arguments
-
+def _add_eval(sub: argparse._SubParsersAction, selected: str | None) -> None:
     p = sub.add_parser("eval", help="closed-loop evaluations in simulated time")
     ev = p.add_subparsers(dest="eval", required=True)
     flights = ev.add_parser("flights", help="fly seeds per policy and speed; JSON records")
-    add_eval_arguments(flights)
+    if _wanted("eval", selected):
+        from codrone.eval_flights import add_eval_arguments
+
+        add_eval_arguments(flights)
     flights.set_defaults(func=_run_eval_flights)
 
 
@@ -227,25 +238,39 @@ def _run_eval_flights(args: argparse.Namespace) -> int:
     return run_eval_cli(args)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _selected_command(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (skipping global options), or None."""
+    tokens = iter(argv)
+    for token in tokens:
+        if token == "--log-level":
+            next(tokens, None)
+        elif not token.startswith("-"):
+            return token
+    return None
+
+
+def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with ``selected``, only that subcommand gets its options
+    (the others still show in ``--help``), so unrelated heavy modules stay unimported."""
     parser = argparse.ArgumentParser(
         prog="codrone", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--version", action="version", version=f"codrone {__version__}")
     parser.add_argument("--log-level", default="info", help="debug, info, warning, error")
     sub = parser.add_subparsers(dest="command", required=True)
-    _add_demo(sub)
-    _add_sitl(sub)
+    _add_demo(sub, selected)
+    _add_sitl(sub, selected)
     _add_companion(sub)
-    _add_edge(sub)
-    _add_bench(sub)
+    _add_edge(sub, selected)
+    _add_bench(sub, selected)
     _add_train(sub)
-    _add_eval(sub)
+    _add_eval(sub, selected)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(_selected_command(argv)).parse_args(argv)
     _setup_logging(args.log_level)
     return int(args.func(args) or 0)
 

@@ -1,0 +1,33 @@
+"""The command line: each subcommand builds only its own options and imports."""
+
+import subprocess
+import sys
+
+import pytest
+
+from codrone.cli import _selected_command, main
+
+
+@pytest.mark.parametrize(
+    "argv,expected",
+    [(["companion", "--autostart"], "companion"), (["--log-level", "debug", "sitl"], "sitl"),
+     (["--log-level=debug", "bench", "sim"], "bench"), (["--help"], None)],
+)  # fmt: skip
+def test_the_selected_subcommand_is_found_past_global_options(argv, expected):
+    assert _selected_command(argv) == expected
+
+
+def test_the_companion_command_line_imports_no_simulator_plots_or_edge():
+    code = (
+        "import sys; from codrone.cli import build_parser; "
+        "build_parser('companion').parse_args(['companion']); "
+        "heavy = [m for m in ('pybullet', 'matplotlib', 'edge.server', 'transformers') "
+        "if m in sys.modules]; print(heavy); sys.exit(1 if heavy else 0)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_a_missing_world_file_is_a_clear_error_and_exit_code_2(tmp_path, caplog):
+    assert main(["sitl", "--world", str(tmp_path / "absent.json")]) == 2
+    assert "cannot start the bridge" in caplog.text
