@@ -139,14 +139,14 @@ class DecisionLoop:
         task.add_done_callback(self._pending_logs.discard)
 
     def _start_offload(self, frame) -> asyncio.Task | None:
-        if self.offload is None:
+        # Parked on the ground nothing is flown: spend no link or edge time on it.
+        if self.offload is None or not self.navigating:
             return None
         rule, client = self.offload
         action = rule.choose(self._state.theta_rad, None, client.estimator.estimate_mbit_s)
         if action.where != "edge":
             return None
-        prev = self._state if self.navigating else None
-        return asyncio.create_task(client.navigate(frame, action, self.deadline_s, prev))
+        return asyncio.create_task(client.navigate(frame, action, self.deadline_s, self._state))
 
     async def _finish_offload(
         self, task: asyncio.Task, frame
