@@ -324,3 +324,26 @@ def test_a_real_time_flight_agrees_with_its_simulated_time_twin(tmp_path):
     assert row["real-time distance m"] is not None, row
     assert result["agreed"] == 1, row
     assert json.loads((tmp_path / "spot_check.json").read_text()) == result
+
+
+def test_vlm_stall_false_flies_only_the_papers_two_triggers(monkeypatch):
+    import codrone.sim_vlm
+    from codrone.paper_eval.flight import fly_spec
+
+    built = []
+
+    def recording(mode, world, seed=None, params=None):
+        built.append((mode, params))
+        return None  # fly without a module: only what it was built with matters here
+
+    monkeypatch.setattr(codrone.sim_vlm, "sim_vlm_named", recording)
+    base = (("scheduler", "a2c"), ("vlm", "standin"))
+    for options in (base, (*base, ("vlm_stall", False))):
+        spec = FlightSpec("c", "navnet", "medium", 4000, 2.0, 0.5, 10.0, "bw4", options)
+        fly_spec(spec.to_dict())
+    assert built[0] == ("standin", None)  # the default: SimVlmParams, stalled on
+    assert built[1][1].invocation.stalled_enabled is False
+    bad = FlightSpec("c", "navnet", "medium", 4000, 2.0, 0.5, 10.0, "bw4",
+                     (*base, ("vlm_stall", "no")))  # fmt: skip
+    with pytest.raises(ValueError, match="vlm_stall must be true or false"):
+        fly_spec(bad.to_dict())

@@ -65,7 +65,22 @@ def _policy(spec: FlightSpec, world: Any) -> Any:
 
 # Keywords the scheduled route reads (the rest of a spec's keywords go to fly()).
 SCHEDULED_KEYWORDS = ("scheduler", "trace", "rtt_ms", "profile", "edge_profile", "deadline_ms",
-                      "vlm")  # fmt: skip
+                      "vlm", "vlm_stall")  # fmt: skip
+
+
+def _vlm_params(kw: dict[str, Any]) -> Any:
+    """The VLM module's parameters: its defaults (``codrone.sim_vlm.SimVlmParams``, our
+    ``stalled`` trigger on beside the paper's two), or, with ``vlm_stall = false``, only
+    the paper's triggers (``collision_swing``, ``depth_blocked``)."""
+    if "vlm_stall" not in kw:
+        return None
+    stall = kw["vlm_stall"]
+    if not isinstance(stall, bool):
+        raise ValueError(f"vlm_stall must be true or false, not {stall!r}")
+    from codrone.sim_vlm import SimVlmParams
+    from navcore.invocation import InvocationParams
+
+    return SimVlmParams(invocation=InvocationParams(stalled_enabled=stall))
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -127,7 +142,7 @@ def _fly_scheduled(spec: FlightSpec, world: Any, control: Any) -> dict[str, Any]
         return out
 
     pipeline.run = timed_run  # type: ignore[method-assign]  # time each decision's compute
-    vlm = sim_vlm_named(str(kw.get("vlm", "off")), world, spec.seed)
+    vlm = sim_vlm_named(str(kw.get("vlm", "off")), world, spec.seed, _vlm_params(kw))
     timeline: list[Any] | None = [] if spec.timeline else None
     try:
         record = fly_scheduled(world, scheduler, pipeline, control, spec.time_limit_s,
