@@ -4,60 +4,67 @@ worlds; this shows which obstacle on which world decides each of them.
 
     python tools/grid_by_world.py docs/results/full-grid/flights.jsonl
     python tools/grid_by_world.py STORE --code-version 0986aed1c593760b --speeds 1.5 2
+    python tools/grid_by_world.py STORE --summary     # per world: each method's distances
+    python tools/grid_by_world.py STORE --cost --exclude 01:54:00 02:28:30
 
-One markdown table per world: a row per method, a column per speed, each cell
+Default: one markdown table per world: a row per method, a column per speed, each cell
 "mean distance m (how the flights ended: t time limit, c collision, s stopped, o other)"
-over the traces (or the one traceless flight). Then the VLM sessions by trigger.
+over the traces (or the one traceless flight); then the VLM sessions by trigger.
+`--summary`: per world, each method's flights, mean / min / max distance, ends and VLM
+sessions, and its mean distance per trace. `--cost`: per method and world, the summed
+per-flight wall time against the simulated time (the case study included); with
+`--exclude START END` (UTC times of day a flight finished in, e.g. while something else
+shared the cores) it also costs those flights at their method and world's rate outside
+the window and prints the grid's wall time on that many workers.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from codrone.paper_eval.store import ResultStore
+
 _END_CODES = {"time_limit": "t", "collision": "c", "stopped": "s"}
 
 
-def load(path: Path, version: str | None) -> list[dict[str, Any]]:
-    """The store's whole records (of one code version, when given); torn lines skipped."""
-    out = []
-    with path.open() as fh:
-        for line in fh:
-            try:
-                rec = json.loads(line)
-                rec["spec"], rec["result"]  # noqa: B018 (a record has both)
-            except (json.JSONDecodeError, KeyError, TypeError):
-                continue
-            if version is None or rec.get("code_version") == version:
-                out.append(rec)
-    return out
+def load(path: Path, version: str | None, time_limit_s: float | None,
+         case_study: bool = False) -> list[dict[str, Any]]:
+    """The store's grid flights, of one code version when given: those of one time limit
+    (default: the longest; the spot check's shorter twins share the store), without the
+    case study unless asked (it is a grid flight flown once more, with its timeline)."""
+    records = [r for r in ResultStore(path).records()
+               if version is None or r.get("code_version") == version]  # fmt: skip
+    if not records:
+        return []
+    limit = time_limit_s or max(r["spec"]["time_limit_s"] for r in records)
+    return [r for r in records if r["spec"]["time_limit_s"] == limit
+            and (case_study or not r["spec"].get("timeline"))]  # fmt: skip
 
 
-def _cell(results: list[dict[str, Any]]) -> str:
-    if not results:
-        return "–"
-    mean = sum(r["distance_m"] for r in results) / len(results)
+def _ends(results: list[dict[str, Any]]) -> str:
     ends = collections.Counter(_END_CODES.get(r["end_reason"], "o") for r in results)
-    return f"{mean:.0f} ({''.join(f'{n}{k}' for k, n in sorted(ends.items()))})"
+    return "".join(f"{n}{k}" for k, n in sorted(ends.items()))
+
+
+def _method_world(rec: dict[str, Any]) -> tuple[str, str]:
+    return rec["spec"]["method"], rec["spec"]["world"]
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values)
 
 
 def tables(records: list[dict[str, Any]], speeds: list[float] | None) -> list[str]:
     cells: dict[tuple, list[dict[str, Any]]] = collections.defaultdict(list)
-    methods: list[str] = []
-    all_speeds: set[float] = set()
+    methods = list(dict.fromkeys(r["spec"]["method"] for r in records))
+    all_speeds = {r["spec"]["speed_m_s"] for r in records}
     for rec in records:
-        spec, res = rec["spec"], rec["result"]
-        if spec.get("timeline"):  # the case study flies its world once more
-            continue
-        m = spec["method"]
-        if m not in methods:
-            methods.append(m)
-        all_speeds.add(spec["speed_m_s"])
-        cells[(spec["world"], spec["seed"], m, spec["speed_m_s"])].append(res)
+        s = rec["spec"]
+        cells[(s["world"], s["seed"], s["method"], s["speed_m_s"])].append(rec["result"])
     cols = sorted(all_speeds if speeds is None else set(speeds) & all_speeds)
     out = []
     for world, seed in sorted({(k[0], k[1]) for k in cells}):
@@ -65,8 +72,10 @@ def tables(records: list[dict[str, Any]], speeds: list[float] | None) -> list[st
                 "| method | " + " | ".join(f"{v:g} m/s" for v in cols) + " |",
                 "| --- |" + " --- |" * len(cols)]  # fmt: skip
         for m in methods:
-            row = [_cell(cells.get((world, seed, m, v), [])) for v in cols]
-            if any(c != "–" for c in row):
+            got = [cells.get((world, seed, m, v), []) for v in cols]
+            if any(got):
+                row = [f"{_mean([r['distance_m'] for r in g]):.0f} ({_ends(g)})" if g else "–"
+                       for g in got]  # fmt: skip
                 out.append(f"| {m} | " + " | ".join(row) + " |")
         out.append("")
     triggers: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
@@ -80,20 +89,91 @@ def tables(records: list[dict[str, Any]], speeds: list[float] | None) -> list[st
     return out
 
 
+def summary(records: list[dict[str, Any]]) -> list[str]:
+    by: dict[tuple, list[dict[str, Any]]] = collections.defaultdict(list)
+    for rec in records:
+        spec = rec["spec"]
+        by[(spec["world"], spec["method"])].append(rec["result"])
+        by[(spec["world"], spec["method"], spec.get("trace") or "–")].append(rec["result"])
+    traces = sorted({k[2] for k in by if len(k) == 3})
+    out = ["| world | method | flights | mean m | min m | max m | ends | VLM sessions | "
+           + " | ".join(f"{t} mean m" for t in traces) + " |",
+           "| --- |" + " --- |" * (7 + len(traces))]  # fmt: skip
+    for key in sorted(k for k in by if len(k) == 2):
+        res = by[key]
+        dist = [r["distance_m"] for r in res]
+        per_trace = [by.get((*key, t)) for t in traces]
+        out.append(f"| {key[0]} | {key[1]} | {len(res)} | {_mean(dist):.1f} | {min(dist):.1f} | "
+                   f"{max(dist):.1f} | {_ends(res)} | "
+                   f"{sum(r.get('vlm_sessions') or 0 for r in res)} | "
+                   + " | ".join(f"{_mean([r['distance_m'] for r in g]):.1f}" if g else "–"
+                                for g in per_trace) + " |")  # fmt: skip
+    return out
+
+
+def cost(records: list[dict[str, Any]], exclude: tuple[str, str] | None, workers: int) -> list[str]:
+    def inside(rec: dict[str, Any]) -> bool:
+        return exclude is not None and exclude[0] <= rec["finished_at"][11:19] <= exclude[1]
+
+    rate: dict[tuple, list[float]] = collections.defaultdict(lambda: [0.0, 0.0, 0.0])
+    for rec in records:
+        key = (*_method_world(rec), inside(rec))
+        rate[key][0] += 1
+        rate[key][1] += rec["wall_s"]
+        rate[key][2] += rec["result"]["duration_s"]
+    out = ["| method | world | in window | flights | Σ wall s | Σ simulated s | wall / sim s |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for (m, w, ins), (n, wall, sim) in sorted(rate.items()):
+        out.append(f"| {m} | {w} | {'yes' if ins else 'no'} | {n:.0f} | {wall:.0f} | {sim:.0f} | "
+                   f"{wall / sim:.3f} |")  # fmt: skip
+    wall = sum(r["wall_s"] for r in records)
+    sim = sum(r["result"]["duration_s"] for r in records)
+    out += ["", f"{len(records)} flights: Σ wall {wall:.0f} s, {sim:.0f} simulated s, "
+                f"{wall / sim:.4f} s of wall per simulated s, {wall / len(records):.1f} s per "
+                f"flight; {wall / workers / 60:.1f} min on {workers} workers."]  # fmt: skip
+    if exclude is not None:
+        est = 0.0
+        for rec in records:
+            _, outside_wall, outside_sim = rate[(*_method_world(rec), False)]
+            if inside(rec) and outside_sim > 0:
+                est += rec["result"]["duration_s"] * outside_wall / outside_sim
+            else:
+                est += rec["wall_s"]
+        out.append(f"Flights in {exclude[0]}–{exclude[1]} costed at their method and world's "
+                   f"rate outside it: Σ wall {est:.0f} s, {est / workers / 60:.1f} min on "
+                   f"{workers} workers.")  # fmt: skip
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("store", type=Path, help="a result store (flights.jsonl)")
     ap.add_argument("--code-version", default=None, help="only this code version's flights")
     ap.add_argument("--speeds", nargs="+", type=float, default=None, help="only these speeds")
+    ap.add_argument("--time-limit", type=float, default=None,
+                    help="only flights of this limit, s (default: the store's longest)")
+    ap.add_argument("--summary", action="store_true", help="per world and method, per trace")
+    ap.add_argument("--cost", action="store_true", help="wall time against simulated time")
+    ap.add_argument("--exclude", nargs=2, metavar=("START", "END"), default=None,
+                    help="with --cost: UTC times of day (HH:MM:SS) to cost at the outside rate")
+    ap.add_argument("--workers", type=int, default=2, help="with --cost: flights in parallel")
     args = ap.parse_args()
     if not args.store.is_file():
         print(f"no such store: {args.store}", file=sys.stderr)
         return 2
-    records = load(args.store, args.code_version)
+    records = load(args.store, args.code_version, args.time_limit, case_study=args.cost)
+    if args.speeds:
+        records = [r for r in records if r["spec"]["speed_m_s"] in args.speeds]
     if not records:
-        print("no flights in the store (for that code version)", file=sys.stderr)
+        print("no flights in the store (for that code version and those speeds)", file=sys.stderr)
         return 2
-    print("\n".join(tables(records, args.speeds)))
+    if args.cost:
+        lines = cost(records, tuple(args.exclude) if args.exclude else None, args.workers)
+    elif args.summary:
+        lines = summary(records)
+    else:
+        lines = tables(records, args.speeds)
+    print("\n".join(lines))
     return 0
 
 

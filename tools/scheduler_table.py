@@ -26,9 +26,10 @@ ORDER = ["a2c", "adadrone", "onboard", "local", "offload", "offload-nodepth", "t
 
 
 def rows_from_store(path: Path) -> list[dict]:
+    from codrone.paper_eval.store import ResultStore  # torn lines and duplicates handled there
+
     out = []
-    for line in path.read_text().splitlines():
-        r = json.loads(line)
+    for r in ResultStore(path).records():
         spec, res = r["spec"], r["result"]
         if spec.get("timeline") or spec["method"] not in GRID_METHODS:
             continue
