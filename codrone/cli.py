@@ -8,6 +8,7 @@ codrone bench sim   how fast the simulated-time core runs
 codrone bench nav   NavNet (gray) vs the RGB baseline: size, MACs, inference time
 codrone bench flight  simulated-time flight speed-ups, before vs after in one run
 codrone bench edge  N simulated drones against a local edge: throughput, latency, batching
+codrone bench depth depth accuracy per obstacle class (seen / novel / moving), models side by side
 codrone train       make the navigation dataset, train NavNet, evaluate it offline
 codrone eval        closed-loop flights in simulated time; `eval paper`: the paper's evaluation
 codrone vlm-standin the VLM stand-in endpoint (a map pilot, not a VLM) for SITL and CI
@@ -259,6 +260,18 @@ def _add_bench(sub: argparse._SubParsersAction, selected: str | None) -> None:
 
         add_bench_edge_arguments(edge)
     edge.set_defaults(func=_run_bench_edge)
+    depth = bench.add_parser("depth", help="depth accuracy per obstacle class and kind")
+    if _wanted("bench", selected):
+        from codrone.bench.depth import add_bench_depth_arguments
+
+        add_bench_depth_arguments(depth, difficulties)
+    depth.set_defaults(func=_run_bench_depth)
+
+
+def _run_bench_depth(args: argparse.Namespace) -> int:
+    from codrone.bench.depth import run_bench_depth_cli
+
+    return run_bench_depth_cli(args)
 
 
 def _run_bench_sim(args: argparse.Namespace) -> int:

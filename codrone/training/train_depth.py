@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from codrone.training.depth_corpus import CORPUS_SEEDS, CorpusConfig, record_corpus
 from codrone.training.depth_dataset import (
     TEST_SEEDS,
     TRAIN_SEEDS,
@@ -171,6 +172,30 @@ def plot_history(history: dict[str, list[float]], path: str | Path) -> Path:
     return Path(path)
 
 
+def _training_frames(
+    args: argparse.Namespace, progress: bool
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    if args.corpus == "broad":
+        seeds = list(CORPUS_SEEDS[: args.corpus_worlds])
+        meta: dict[str, Any] = {"corpus": "broad", "train_seeds": seeds}
+    else:
+        seeds = list(TRAIN_SEEDS[: args.train_worlds])
+        meta = {"corpus": "levels", "train_seeds": seeds}
+    cache = Path(args.cache) if args.cache else None
+    if cache is not None and cache.is_file():
+        with np.load(cache) as z:
+            return {"rgb": z["rgb"], "depth": z["depth"]}, meta
+    if args.corpus == "broad":
+        data = record_corpus(seeds, CorpusConfig(frames_per_world=args.frames_per_world), progress)
+    else:
+        cfg = DepthDatasetConfig(frames_per_world=args.frames_per_world)
+        data = record_worlds(seeds, cfg, progress)
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(cache, **data)
+    return data, meta
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=5)
@@ -178,6 +203,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--train-worlds", type=int, default=len(TRAIN_SEEDS))
     ap.add_argument("--test-worlds", type=int, default=len(TEST_SEEDS))
     ap.add_argument("--test-frames-per-world", type=int, default=30)
+    ap.add_argument("--corpus", choices=("levels", "broad"), default="levels",
+                    help="levels: the level worlds' frames (the first stand-in); broad: the "
+                    "domain-randomised corpus of codrone.training.depth_corpus")  # fmt: skip
+    ap.add_argument("--corpus-worlds", type=int, default=100, help="broad corpus: worlds")
+    ap.add_argument("--cache", default=None, help="training frames .npz (reused when present)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default="out/depth/standin_depth.pt")
     ap.add_argument("--metrics", default=None, help="metrics JSON (default: beside --out)")
@@ -187,15 +217,14 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     progress = not args.no_progress
     t0 = time.time()
-    train_cfg = DepthDatasetConfig(frames_per_world=args.frames_per_world)
-    data = record_worlds(TRAIN_SEEDS[: args.train_worlds], train_cfg, progress)
+    data, train_meta = _training_frames(args, progress)
     test = record_worlds(TEST_SEEDS[: args.test_worlds],
                          DepthDatasetConfig(frames_per_world=args.test_frames_per_world,
                                             rgb_size=0, depth_size=0), progress)  # fmt: skip
     t_data = time.time() - t0
     model, history = train(data, epochs=args.epochs, progress=progress)
     out = Path(args.out)
-    meta = {"description": DESCRIPTION, "train_seeds": list(TRAIN_SEEDS[: args.train_worlds]),
+    meta = {"description": DESCRIPTION, **train_meta,
             "test_seeds": list(TEST_SEEDS[: args.test_worlds]), "train_frames": len(data["rgb"]),
             "epochs": args.epochs, "final_epoch_loss": history["epoch_loss"][-1]}  # fmt: skip
     save_standin(model, out, meta)

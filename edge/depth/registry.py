@@ -7,17 +7,24 @@ from __future__ import annotations
 from edge.depth.base import DepthBackend, DepthBackendError
 
 
-def make_backend(spec: str) -> DepthBackend:
-    """``standin[:WEIGHTS]``, ``hf:MODEL_ID_OR_FOLDER``, ``onnx:FILE.onnx`` or ``gt``.
+def make_backend(spec: str, threads: int = 0) -> DepthBackend:
+    """``standin[:WEIGHTS.pt]`` (torch), ``standin:FILE.onnx`` (the stand-in on ONNX
+    Runtime), ``hf:MODEL_ID_OR_FOLDER``, ``onnx:FILE.onnx`` or ``gt``.
 
-    Raises DepthBackendError for an unknown spec or a model that cannot be loaded.
+    ``threads`` (> 0): CPU threads for the stand-in (torch's, process-wide, or ONNX
+    Runtime's). Raises DepthBackendError for an unknown spec or a model that cannot be
+    loaded.
     """
     kind, _, arg = spec.partition(":")
     # Imported on demand: transformers and onnxruntime are slow to import.
+    if kind == "standin" and arg.endswith(".onnx"):
+        from edge.depth.standin_onnx import StandinOnnxBackend
+
+        return StandinOnnxBackend(arg, threads=threads)
     if kind == "standin":
         from edge.depth.standin import StandinDepthBackend
 
-        return StandinDepthBackend(arg or None)
+        return StandinDepthBackend(arg or None, threads=threads or None)
     if kind == "hf":
         from edge.depth.hf_backend import HFDepthBackend
 

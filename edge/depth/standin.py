@@ -134,6 +134,21 @@ def load_standin(path: str | Path | None = None) -> tuple[StandinDepthNet, dict[
     return model, dict(blob.get("meta") or {})
 
 
+def export_standin_onnx(model: StandinDepthNet, path: str | Path, opset: int = 17) -> Path:
+    """Write ``model`` as ONNX (float32, dynamic batch): ``rgb`` (N, 3, 96, 96) in [0, 1]
+    → ``log_depth`` (N, 1, 48, 48); :mod:`edge.depth.standin_onnx` runs it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model = model.float().eval().to(memory_format=torch.contiguous_format)  # type: ignore[call-overload]
+    torch.onnx.export(
+        model, (torch.zeros(1, 3, INPUT_SIZE, INPUT_SIZE),), str(path),
+        input_names=["rgb"], output_names=["log_depth"],
+        dynamic_axes={"rgb": {0: "batch"}, "log_depth": {0: "batch"}},
+        opset_version=opset, dynamo=False,
+    )  # fmt: skip
+    return path
+
+
 class StandinDepthBackend:
     """The stand-in network as a DepthBackend (metric depth, m)."""
 

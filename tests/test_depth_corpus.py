@@ -1,0 +1,139 @@
+"""The broad depth corpus: never a held-out kind, never an evaluation world; seeded; and a
+CI-sized training run on it that exports a working ONNX stand-in."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codrone.training import depth_corpus
+from codrone.training.depth_corpus import (
+    CORPUS_SEEDS,
+    EVALUATION_SEED_CEILING,
+    SHAPES,
+    CorpusConfig,
+    corpus_world,
+    random_colour,
+    random_shape,
+    record_corpus_world,
+)
+from sitl_bridge.camera import PALETTE
+from sitl_bridge.world import NOVEL_KINDS
+
+REPO = Path(__file__).resolve().parent.parent
+SMALL = CorpusConfig(frames_per_world=3, world_length_m=120.0)
+
+
+def _forbidden(*_args, **_kwargs):
+    raise AssertionError("the depth corpus called a held-out kind's generator")
+
+
+def test_corpus_never_calls_the_novel_kinds_generators(monkeypatch):
+    from sitl_bridge import scene, world_mixes
+
+    for name in ("mix_on_road", "_novel_at", "_crossing_at", "_along_at", "_partition_at"):
+        monkeypatch.setattr(world_mixes, name, _forbidden)
+    drawn = scene._novel_parts
+
+    def novel_parts(o, index):  # asked of every non-seen kind; must never draw one
+        parts = drawn(o, index)
+        if parts is not None:
+            _forbidden()
+        return parts
+
+    monkeypatch.setattr(scene, "_novel_parts", novel_parts)
+    for seed in CORPUS_SEEDS[:3]:  # one world of each level
+        world = corpus_world(seed, SMALL)
+        assert not {o.kind for o in world.obstacles} & set(NOVEL_KINDS)
+        assert all(o.motion is None for o in world.obstacles)
+    data = record_corpus_world(CORPUS_SEEDS[0], SMALL)
+    assert data["rgb"].shape == (3, 96, 96, 3) and data["rgb"].dtype == np.uint8
+    assert data["depth"].shape == (3, 48, 48) and float(data["depth"].min()) > 0.0
+
+
+def _documented_seeds() -> set[int]:
+    seeds: set[int] = set()
+    for path in [*REPO.glob("docs/**/*.md"), REPO / "README.md"]:
+        for a, b in re.findall(r"seeds? (\d{2,6})(?:[-–](\d{2,6}))?", path.read_text()):
+            seeds.update(range(int(a), int(b or a) + 1))
+    for path in REPO.glob("docs/results/**/*.json"):
+        seeds.update(int(v) for v in re.findall(r'"seed": (\d+)', path.read_text()))
+    return seeds
+
+
+def test_corpus_worlds_are_never_evaluation_worlds():
+    from codrone.bench.depth import DEFAULT_SEEDS
+    from codrone.seeds import parse_seeds
+    from codrone.training.depth_dataset import TEST_SEEDS, TRAIN_SEEDS
+
+    flown = _documented_seeds() | set(parse_seeds(DEFAULT_SEEDS)) | set(range(1000, 1010))
+    flown |= set(TEST_SEEDS) | set(TRAIN_SEEDS)
+    assert len(flown) > 50 and max(flown) < EVALUATION_SEED_CEILING
+    assert min(CORPUS_SEEDS) >= EVALUATION_SEED_CEILING
+    assert not set(CORPUS_SEEDS) & flown
+    with pytest.raises(ValueError, match="corpus seeds"):
+        corpus_world(2000, SMALL)
+
+
+def test_corpus_is_seeded():
+    a = record_corpus_world(CORPUS_SEEDS[1], SMALL)
+    b = record_corpus_world(CORPUS_SEEDS[1], SMALL)
+    assert np.array_equal(a["rgb"], b["rgb"]) and np.array_equal(a["depth"], b["depth"])
+
+
+def test_shapes_and_colours_are_broad():
+    rng = np.random.default_rng(0)
+    drawn = [random_shape(rng, 0.0, 0.0) for _ in range(400)]
+    # Thin bars and wires: radius under 6 cm, some tilted far from the horizontal.
+    bars = [q for s in drawn for q in s if q[0] == "cylinder" and q[1][0] <= 0.06]
+    assert len(bars) > 40
+    assert len(SHAPES) == 6 and max(len(s) for s in drawn) >= 5  # clutter and bands
+    asphalt = np.array(PALETTE["asphalt"]) / 255.0
+    colours = np.array([random_colour(rng)[:3] for _ in range(1000)])
+    near_road = np.abs(colours - asphalt).max(axis=1) < 0.1
+    assert 0.05 < near_road.mean() < 0.4
+    assert np.ptp(colours, axis=0).min() > 0.9  # every channel spans its range
+
+
+def test_ci_sized_broad_training_run_exports_a_matching_onnx_standin(tmp_path):
+    import json
+
+    from codrone.training.train_depth import main
+    from edge.depth.base import check_depth_backend
+    from edge.depth.registry import make_backend
+    from edge.depth.standin import export_standin_onnx, load_standin
+
+    out = tmp_path / "broad.pt"
+    argv = ["--corpus", "broad", "--corpus-worlds", "1", "--frames-per-world", "6",
+            "--epochs", "1", "--test-worlds", "1", "--test-frames-per-world", "3",
+            "--threads", "1", "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    metrics = json.loads(out.with_name("broad_metrics.json").read_text())
+    assert metrics["corpus"] == "broad" and metrics["train_frames"] == 6
+    assert min(metrics["train_seeds"]) >= EVALUATION_SEED_CEILING
+    model, _ = load_standin(out)
+    onnx_path = export_standin_onnx(model, tmp_path / "broad.onnx")
+    torch_b, onnx_b = make_backend(f"standin:{out}"), make_backend(f"standin:{onnx_path}")
+    check_depth_backend(onnx_b)
+    frame = np.random.default_rng(1).integers(0, 255, (200, 200, 3), dtype=np.uint8)
+    a, b = torch_b.estimate([frame])[0].values, onnx_b.estimate([frame])[0].values
+    assert np.allclose(a, b, rtol=1e-3)
+
+
+def test_onnx_standin_errors_name_the_file(tmp_path):
+    from edge.depth.base import DepthBackendError
+    from edge.depth.standin_onnx import StandinOnnxBackend
+
+    with pytest.raises(DepthBackendError, match="not found"):
+        StandinOnnxBackend(tmp_path / "none.onnx")
+    (tmp_path / "bad.onnx").write_bytes(b"junk")
+    with pytest.raises(DepthBackendError, match="bad.onnx"):
+        StandinOnnxBackend(tmp_path / "bad.onnx")
+
+
+def test_module_only_builds_levels():
+    # The corpus's worlds come from the levels' generator alone (no mix is ever asked for).
+    src = Path(depth_corpus.__file__).read_text()
+    assert "world_mixes" not in src.split('"""', 2)[2]
+    assert "MIXES" not in src
