@@ -159,6 +159,9 @@ class StandinDepthBackend:
 
     def __init__(self, weights: str | Path | None = None, threads: int | None = None) -> None:
         self.model, self.meta = load_standin(weights)
+        corpus = self.meta.get("corpus", "levels")
+        name = Path(weights or DEFAULT_WEIGHTS).name
+        self.description = f"{DESCRIPTION}, {corpus} corpus ({name})"
         if threads:
             torch.set_num_threads(threads)
 
