@@ -67,8 +67,8 @@ def _labels(sim: SimCore, depth_m: np.ndarray) -> np.ndarray:
     view; pixels where the analytic ground is nearer than the obstacle stay -1."""
     c, st = sim.camera.config, sim.vehicle.state
     pos = ned_to_world(st.position_ned)
-    eye, fwd = camera_eye(tuple(float(v) for v in pos), yaw_ned_to_world(st.yaw_rad),
-                          c.forward_offset_m)  # fmt: skip
+    xyz = (float(pos[0]), float(pos[1]), float(pos[2]))
+    eye, fwd = camera_eye(xyz, yaw_ned_to_world(st.yaw_rad), c.forward_offset_m)
     view = p.computeViewMatrix(eye, (eye[0] + fwd[0], eye[1] + fwd[1], eye[2]), (0, 0, 1),
                                physicsClientId=sim.client_id)  # fmt: skip
     proj = p.computeProjectionMatrixFOV(c.vfov_deg, c.width / c.height, c.near_m, c.far_m,

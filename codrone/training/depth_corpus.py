@@ -186,18 +186,18 @@ def random_shape(rng: np.random.Generator, x: float, y: float) -> list[_Prim]:
     for _ in range(int(rng.integers(3, 8))):  # clutter: a heap of small things
         cx, cy = x + float(rng.normal(0.0, 0.6)), y + float(rng.normal(0.0, 0.6))
         sub = ("box", "cylinder", "sphere")[int(rng.integers(3))]
-        c = random_colour(rng) if rng.random() < 0.6 else colour
+        paint = random_colour(rng) if rng.random() < 0.6 else colour
         z0 = float(rng.uniform(0.0, 1.2)) if rng.random() < 0.3 else 0.0
         if sub == "box":
             d = tuple(_log_uniform(rng, 0.1, 0.9) for _ in range(3))
             prims.append(("box", d, (cx, cy, z0 + d[2] / 2.0),
-                          _quat(0, 0, float(rng.uniform(-3.14, 3.14))), c))  # fmt: skip
+                          _quat(0, 0, float(rng.uniform(-3.14, 3.14))), paint))  # fmt: skip
         elif sub == "cylinder":
             r, h = _log_uniform(rng, 0.05, 0.4), _log_uniform(rng, 0.2, 1.5)
-            prims.append(("cylinder", (r, h), (cx, cy, z0 + h / 2.0), (0.0, 0.0, 0.0, 1.0), c))
+            prims.append(("cylinder", (r, h), (cx, cy, z0 + h / 2.0), (0.0, 0.0, 0.0, 1.0), paint))
         else:
             r = _log_uniform(rng, 0.08, 0.5)
-            prims.append(("sphere", (r,), (cx, cy, z0 + r), (0.0, 0.0, 0.0, 1.0), c))
+            prims.append(("sphere", (r,), (cx, cy, z0 + r), (0.0, 0.0, 0.0, 1.0), paint))
     return prims
 
 
@@ -248,7 +248,8 @@ def record_corpus_world(seed: int, cfg: CorpusConfig) -> dict[str, np.ndarray]:
     (seeded: the same seed gives the same frames)."""
     world = corpus_world(seed, cfg)
     rng = np.random.default_rng([seed, 4242])
-    rgbs, depths = [], []
+    rgbs: list[np.ndarray] = []
+    depths: list[np.ndarray] = []
     with SimCore(world, SimConfig()) as sim:
         road, cid = sim.road, sim.client_id
         hw = road.half_width_m
