@@ -59,7 +59,8 @@ def test_bench_pools_mixes_and_puts_models_side_by_side():
 def test_cli_writes_the_json_layout(tmp_path, capsys):
     out = tmp_path / "depth.json"
     argv = ["bench", "depth", "--difficulty", "novel", "--seeds", "2101",
-            "--frames-per-world", "2", "--models", "gt", "new=standin", "--json", str(out)]  # fmt: skip
+            "--frames-per-world", "2", "--models", "gt", "new=standin",
+            "--json", str(out)]  # fmt: skip
     assert main(argv) == 0
     data = json.loads(out.read_text())
     assert data["reported_model"] == "new"
