@@ -9,6 +9,12 @@ Reproduce the shipped weights (≈ 14 min on 2 CPU cores; edge/weights/README.md
 
     .venv/bin/python -m codrone.training.train_depth --epochs 5 --frames-per-world 60 \\
         --test-frames-per-world 30 --out out/depth/standin_depth.pt
+
+and the broad-corpus stand-in (``--corpus broad``: codrone.training.depth_corpus)::
+
+    .venv/bin/python -m codrone.training.train_depth --corpus broad --corpus-worlds 100 \\
+        --frames-per-world 50 --epochs 3 --cache out/depth_broad/corpus.npz \\
+        --out out/depth_broad/standin_depth.pt
 """
 
 from __future__ import annotations
@@ -192,7 +198,7 @@ def _training_frames(
         data = record_worlds(seeds, cfg, progress)
     if cache is not None:
         cache.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(cache, **data)
+        np.savez(cache, rgb=data["rgb"], depth=data["depth"])
     return data, meta
 
 
