@@ -87,6 +87,9 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--nav-runtime", choices=("torch", "onnx"), default="torch",
                    help="what NavNet runs on (onnx: the shipped export, ~4x cheaper)")  # fmt: skip
+    p.add_argument("--depth-model", default="standin",
+                   help="navnet+depth's depth backend: standin (the default weights) or "
+                   "standin:FILE (.pt or .onnx)")  # fmt: skip
     p.add_argument("--workers", type=int, default=2, help="flight processes")
     p.add_argument("--json", default=None, help="write records and aggregates here")
 
@@ -146,7 +149,9 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     if name == "expert":
         policy = ExpertPolicy(world, v_max_m_s=job["speed"])
     else:
-        policy = make_sim_policy(_REGISTRY_NAME[name], job["nav_runtime"])
+        policy = make_sim_policy(
+            _REGISTRY_NAME[name], job["nav_runtime"], job.get("depth_model", "standin")
+        )
     vlm = _sim_vlm(job["vlm"], world, job["seed"], job["vlm_options"])
     try:
         record = fly(world, policy, control, time_limit_s=job["time_limit"],
@@ -176,6 +181,7 @@ def run_flights(
     vlm_modes: tuple[str, ...] | list[str] = ("off",),
     vlm_options: dict[str, Any] | None = None,
     nav_runtime: str = "torch",
+    depth_model: str = "standin",
 ) -> dict[str, Any]:
     """Fly every (policy, VLM mode, speed, seed) — or, with ``schedulers``, every
     (scheduler, trace, speed, seed); return ``{"config", "runs": [...]}`` where each run has its
@@ -185,7 +191,8 @@ def run_flights(
     base = {"difficulty": difficulty, "time_limit": time_limit_s, "latency_ms": latency_ms,
             "rtt_ms": rtt_ms, "profile": profile, "edge_profile": edge_profile,
             "deadline_ms": deadline_ms, "timeline": timeline,
-            "vlm_options": dict(vlm_options or {}), "nav_runtime": nav_runtime}  # fmt: skip
+            "vlm_options": dict(vlm_options or {}), "nav_runtime": nav_runtime,
+            "depth_model": depth_model}  # fmt: skip
     if schedulers:
         groups = [(sch, tr, m) for sch in schedulers for tr in (traces or ["bw1"])
                   for m in vlm_modes]  # fmt: skip
@@ -222,7 +229,7 @@ def run_flights(
             runs.append(run)
     config = {"difficulty": difficulty, "seeds": seeds, "time_limit_s": time_limit_s,
               "decision_latency_ms": latency_ms, "decision_hz": 10.0, "nav_runtime": nav_runtime,
-              "vlm_options": dict(vlm_options or {})}  # fmt: skip
+              "vlm_options": dict(vlm_options or {}), "depth_model": depth_model}  # fmt: skip
     if schedulers:
         config.update(traces=traces, rtt_ms=rtt_ms, profile=profile, edge_profile=edge_profile,
                       deadline_ms=deadline_ms)  # fmt: skip
@@ -272,7 +279,7 @@ def run_eval_cli(args: argparse.Namespace) -> int:
         args.latency_ms, args.workers, schedulers=args.scheduler, traces=args.trace,
         rtt_ms=args.rtt_ms, profile=args.profile, edge_profile=args.edge_profile,
         deadline_ms=args.deadline_ms, timeline=bool(timeline_path), vlm_modes=args.vlm,
-        vlm_options=options, nav_runtime=args.nav_runtime,
+        vlm_options=options, nav_runtime=args.nav_runtime, depth_model=args.depth_model,
     )  # fmt: skip
     print(format_runs(result))
     if timeline_path:

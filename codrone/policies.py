@@ -37,11 +37,17 @@ SIM_POLICIES: dict[str, Callable[[], Policy]] = {
 _NAVNET_POLICIES = (*NAVNET_COLOURS, "navnet+depth", "navnet+gtdepth")
 
 
-def make_sim_policy(name: str, nav_runtime: str = "torch") -> Policy:
+def make_sim_policy(name: str, nav_runtime: str = "torch", depth_model: str = "standin") -> Policy:
     """The policy ``name``; its NavNet, if it has one, on ``nav_runtime``
-    (:mod:`codrone.navnet_runtime`)."""
+    (:mod:`codrone.navnet_runtime`); ``navnet+depth``'s depth backend is ``depth_model``
+    (a stand-in spec of :func:`edge.depth.registry.make_backend`)."""
     from codrone.navnet_runtime import check_runtime, make_navnet
 
+    if name == "navnet+depth" and depth_model != "standin":
+        from codrone.assisted import navnet_with_depth
+
+        navnet = make_navnet("gray", nav_runtime) if check_runtime(nav_runtime) != "torch" else None
+        return navnet_with_depth(depth_model, navnet=navnet)
     if check_runtime(nav_runtime) == "torch" or name not in _NAVNET_POLICIES:
         return make_policy(name, SIM_POLICIES)
     if name in NAVNET_COLOURS:
