@@ -137,3 +137,14 @@ def test_module_only_builds_levels():
     src = Path(depth_corpus.__file__).read_text()
     assert "world_mixes" not in src.split('"""', 2)[2]
     assert "MIXES" not in src
+
+
+def test_eval_flights_can_fly_navnet_depth_on_the_broad_onnx_standin():
+    from codrone.policies import make_sim_policy
+
+    spec = "standin:edge/weights/standin_depth_broad.onnx"
+    policy = make_sim_policy("navnet+depth", "onnx", depth_model=spec)
+    assert policy.name == "navnet+depth"
+    assert "standin_depth_broad.onnx" in policy.depth.description
+    default = make_sim_policy("navnet+depth")
+    assert "standin_depth.pt" in default.depth.description
