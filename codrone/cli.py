@@ -202,7 +202,7 @@ def _run_bench_edge(args: argparse.Namespace) -> int:
 def _add_demo(sub: argparse._SubParsersAction, selected: str | None) -> None:
     p = sub.add_parser("demo", help="fly the full stack in SITL and write summary.json")
     if _wanted("demo", selected):
-        from codrone.demo import add_demo_arguments, run_demo_cli
+        from codrone.demo.run import add_demo_arguments, run_demo_cli
 
         add_demo_arguments(p)
         p.set_defaults(func=run_demo_cli)
@@ -211,7 +211,7 @@ def _add_demo(sub: argparse._SubParsersAction, selected: str | None) -> None:
 def _add_vlm_standin(sub: argparse._SubParsersAction, selected: str | None) -> None:
     p = sub.add_parser("vlm-standin", help="the VLM stand-in endpoint (privileged map pilot)")
     if _wanted("vlm-standin", selected):
-        from codrone.vlm_cli import add_standin_arguments, run_standin_cli
+        from codrone.vlm.standin_cli import add_standin_arguments, run_standin_cli
 
         add_standin_arguments(p)
         p.set_defaults(func=run_standin_cli)
@@ -370,13 +370,13 @@ def _add_eval(sub: argparse._SubParsersAction, selected: str | None) -> None:
     ev = p.add_subparsers(dest="eval", required=True)
     flights = ev.add_parser("flights", help="fly seeds per policy and speed; JSON records")
     if _wanted("eval", selected):
-        from codrone.eval_flights import add_eval_arguments
+        from codrone.sim.eval_flights import add_eval_arguments
 
         add_eval_arguments(flights)
     flights.set_defaults(func=_run_eval_flights)
     case = ev.add_parser("vlm-case", help="one VLM session against the stand-in, step by step")
     if _wanted("eval", selected):
-        from codrone.vlm_case_study import add_case_arguments, run_case_cli
+        from codrone.vlm.case_study import add_case_arguments, run_case_cli
 
         add_case_arguments(case)
         case.set_defaults(func=run_case_cli)
@@ -389,7 +389,7 @@ def _add_eval(sub: argparse._SubParsersAction, selected: str | None) -> None:
 
 
 def _run_eval_flights(args: argparse.Namespace) -> int:
-    from codrone.eval_flights import run_eval_cli
+    from codrone.sim.eval_flights import run_eval_cli
 
     return run_eval_cli(args)
 

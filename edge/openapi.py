@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from edge.query import DEPTH_VALUES, DRONE_ID_PATTERN, RANGES
+
 _NUMBER = {"type": "number"}
 _ERROR_REF = {"$ref": "#/components/schemas/Error"}
 
@@ -23,8 +25,6 @@ def _json(description: str, schema: dict[str, Any]) -> dict[str, Any]:
 
 
 def _range(name: str, description: str, required: bool) -> dict[str, Any]:
-    from edge.service import RANGES
-
     lo, hi, unit = RANGES[name]
     return {
         "name": name, "in": "query", "required": required,
@@ -35,8 +35,6 @@ def _range(name: str, description: str, required: bool) -> dict[str, Any]:
 
 def openapi_document(version: str = "1") -> dict[str, Any]:
     """The OpenAPI 3.0 description of every route of :func:`edge.service.create_app`."""
-    from edge.service import DEPTH_VALUES, DRONE_ID_PATTERN
-
     navigate = {
         "summary": "NavNet (s, p) for one frame, with depth → DEGAGE → CAA when asked",
         "operationId": "navigate",

@@ -2,7 +2,7 @@
 profiles of the two places that can run a decision (the drone, the edge).
 
 The real-time link shaper (``companion/link_shaper.py``) and the simulated-time evaluator
-(``codrone/sim_flight.py``) both call :class:`LinkModel`, so one trace gives the same
+(``codrone/sim/flight.py``) both call :class:`LinkModel`, so one trace gives the same
 delays in both. Everything here is pure: text and dicts in, numbers out; the caller
 passes its clock readings (seconds since the link's start) and a seeded
 ``numpy.random.Generator``. Reading files is the runtimes' and the lab's business.

@@ -32,7 +32,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from sitl_bridge.world import (
+from sitl_bridge.obstacles import (
     _ONROAD_WEIGHTS,
     GAP_MARGIN_M,
     MIN_GAP_M,

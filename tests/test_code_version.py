@@ -13,7 +13,7 @@ def _write(path, text=""):
 
 def test_a_flights_files_are_its_import_closure_and_the_data_beside_it():
     files = {str(p.relative_to(ROOT)) for p in flight_files()}
-    for needed in ("codrone/paper_eval/flight.py", "codrone/sim_flight.py", "navcore/caa.py",
+    for needed in ("codrone/paper_eval/flight.py", "codrone/sim/flight.py", "navcore/caa.py",
                    "navcore/scheduler.py", "sitl_bridge/world.py", "edge/depth/standin.py",
                    "navcore/weights/navnet_gray.onnx", "navcore/weights/scheduler_a2c.npz",
                    "navcore/data/profiles/jetson-nano.json", "navcore/data/traces/bw1",

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from codrone.cli import build_parser
-from codrone.demo import format_summary, run_demo
-from codrone.demo_parts import live_group_members
+from codrone.demo.parts import live_group_members
+from codrone.demo.run import format_summary, run_demo
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(sys.platform != "linux", reason="/proc")]
 

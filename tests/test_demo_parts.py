@@ -12,9 +12,9 @@ import time
 import numpy as np
 import pytest
 
-from codrone.demo_parts import Part, PartFailed
-from codrone.demo_report import parse_action, read_jsonl, summarise, vlm_positions, vlm_spans
-from codrone.demo_timeline import _series, plot_timeline
+from codrone.demo.parts import Part, PartFailed
+from codrone.demo.report import parse_action, read_jsonl, summarise, vlm_positions, vlm_spans
+from codrone.demo.timeline import _series, plot_timeline
 
 # A leader that ignores SIGINT and starts a child of its own that ignores it too: only the
 # group kill ends both.

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from codrone.expert import CollisionOracle, Expert, ExpertPolicy, collision_label
-from codrone.sim_flight import fly
+from codrone.sim.expert import CollisionOracle, Expert, ExpertPolicy, collision_label
+from codrone.sim.flight import fly
 from navcore.caa import ControlParams
 from sitl_bridge.camera import CameraConfig
 from sitl_bridge.sim import SimConfig

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from aiohttp import web
 
-from codrone.latency_files import PROFILE_DIR, load_profile, make_latency
+from codrone.sim.latency_files import PROFILE_DIR, load_profile, make_latency
 from companion.link_shaper import LinkShaper, packaged_trace_dir, read_trace, resolve_trace
 from companion.offload import EdgeClient, OffloadAction
 from navcore.frame import CameraFrame

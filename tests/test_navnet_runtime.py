@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from codrone.navnet_runtime import check_runtime, make_navnet
-from codrone.policies import make_sim_policy
+from codrone.sim.navnet_runtime import check_runtime, make_navnet
+from codrone.sim.policies import make_sim_policy
 from navcore.frame import CameraFrame
 from navcore.navnet import COLOURS, default_onnx, default_weights, load_navnet
 

@@ -327,7 +327,7 @@ def test_a_real_time_flight_agrees_with_its_simulated_time_twin(tmp_path):
 
 
 def test_vlm_stall_false_flies_only_the_papers_two_triggers(monkeypatch):
-    import codrone.sim_vlm
+    import codrone.sim.vlm
     from codrone.paper_eval.flight import fly_spec
 
     built = []
@@ -336,7 +336,7 @@ def test_vlm_stall_false_flies_only_the_papers_two_triggers(monkeypatch):
         built.append((mode, params))
         return None  # fly without a module: only what it was built with matters here
 
-    monkeypatch.setattr(codrone.sim_vlm, "sim_vlm_named", recording)
+    monkeypatch.setattr(codrone.sim.vlm, "sim_vlm_named", recording)
     base = (("scheduler", "a2c"), ("vlm", "standin"))
     for options in (base, (*base, ("vlm_stall", False))):
         spec = FlightSpec("c", "navnet", "medium", 4000, 2.0, 0.5, 10.0, "bw4", options)

@@ -61,8 +61,8 @@ class StraightAhead:
 
 @pytest.mark.parametrize("with_depth", [False, True])
 def test_caa_with_true_depth_stops_before_a_wall_that_navnet_flies_into(with_depth):
-    from codrone.assisted import DepthAssistedPolicy
-    from codrone.sim_flight import fly
+    from codrone.sim.assisted import DepthAssistedPolicy
+    from codrone.sim.flight import fly
     from edge.depth.ground_truth import GroundTruthDepthBackend
     from navcore.caa import ControlParams
     from sitl_bridge.world import wall_world

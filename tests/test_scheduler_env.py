@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from codrone.scheduler_env import SchedulerEnv
+from codrone.scheduler.env import SchedulerEnv
 
 
 @pytest.fixture(scope="module")

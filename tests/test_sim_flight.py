@@ -2,7 +2,7 @@
 
 import pytest
 
-from codrone.sim_flight import aggregate, fly
+from codrone.sim.flight import aggregate, fly
 from navcore import caa
 from navcore.decision import NavDecision
 from sitl_bridge.world import straight_world, wall_world

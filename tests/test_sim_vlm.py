@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from codrone.sim_flight import fly
-from codrone.sim_vlm import SimVlm, SimVlmParams
+from codrone.sim.flight import fly
+from codrone.sim.vlm import SimVlm, SimVlmParams
 from navcore.caa import ControlParams
 from navcore.decision import NavDecision
 from sitl_bridge.world import Obstacle, straight_world
@@ -50,7 +50,7 @@ def test_a_blocked_road_with_and_without_the_vlm(mode):
 
 
 def test_the_module_by_name_for_the_papers_evaluator():
-    from codrone.sim_vlm import sim_vlm_named
+    from codrone.sim.vlm import sim_vlm_named
 
     world = straight_world(50.0)
     assert sim_vlm_named("off", world) is None
@@ -100,8 +100,8 @@ def _move_forward_toward_a_wall(depth_spec: str | None) -> tuple[dict, float]:
     import json
 
     from cloud_tools.governor import Command
-    from codrone.sim_flight import take_off
-    from codrone.sim_vlm import SessionDepth, SimExecutor
+    from codrone.sim.flight import take_off
+    from codrone.sim.vlm import SessionDepth, SimExecutor
     from edge.depth.registry import make_backend
     from navcore.pose import Pose
     from sitl_bridge.sim import SimCore
@@ -142,9 +142,9 @@ def test_without_a_depth_source_the_move_is_flown_and_the_result_says_so():
 
 
 def test_each_flight_stops_on_its_own_policys_depth_source():
-    from codrone.pipeline import PolicyPipeline
-    from codrone.policies import make_sim_policy
-    from codrone.sim_vlm import session_depth
+    from codrone.sim.pipeline import PolicyPipeline
+    from codrone.sim.policies import make_sim_policy
+    from codrone.sim.vlm import session_depth
 
     oracle = session_depth(PolicyPipeline(make_sim_policy("navnet+gtdepth")))
     assert oracle is not None and oracle.backend.needs_truth  # the simulator's true depth

@@ -9,7 +9,7 @@ import pytest
 from cloud_tools.client import VlmClient, VlmConfig, VlmError, load_vlm_config, parse_text_reply
 from cloud_tools.session import SessionParams, VlmSession
 from cloud_tools.standin import StandinErrors, StandinLatency, serve, standin_app
-from codrone.vlm_standin_pilot import MapPilot
+from codrone.vlm.standin_pilot import MapPilot
 from navcore.pose import Pose
 from sitl_bridge.world import straight_world
 from tests.vlm_fakes import JPEG, FakeDrone

@@ -10,7 +10,7 @@ from cloud_tools.client import VlmError
 from cloud_tools.governor import GovernorLimits
 from cloud_tools.session import SessionParams, VlmSession
 from cloud_tools.standin import StandinBrain, StandinEndpoint, StandinErrors, StandinLatency
-from codrone.vlm_standin_pilot import MapPilot
+from codrone.vlm.standin_pilot import MapPilot
 from navcore.pose import Pose
 from sitl_bridge.road import Road
 from sitl_bridge.world import Obstacle, straight_world

@@ -18,7 +18,7 @@ from cloud_tools.client import VlmClient, VlmConfig
 from cloud_tools.governor import GovernorLimits
 from cloud_tools.session import JsonlCallLog, SessionParams, VlmSession
 from cloud_tools.standin import StandinErrors, StandinLatency, serve, standin_app
-from codrone.vlm_standin_pilot import MapPilot
+from codrone.vlm.standin_pilot import MapPilot
 from navcore.decision import NavDecision
 from navcore.invocation import InvocationParams
 from sitl_bridge.world import Obstacle, straight_world

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codrone.expert import Expert
+from codrone.sim.expert import Expert
 from codrone.training.dataset import HeldOutWorldError, check_trainable, make_dataset
 from sitl_bridge.road import Road
 from sitl_bridge.sim import SimConfig, SimCore
@@ -236,7 +236,7 @@ class _Straight:
 
 
 def test_flight_records_name_the_obstacle_hit_and_the_one_stopped_at():
-    from codrone.sim_flight import fly
+    from codrone.sim.flight import fly
     from navcore.caa import ControlParams
     from sitl_bridge.world import wall_world
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import aiohttp
 import numpy as np
 
-from codrone.bench.edge import _drone, sim_jpegs
+from codrone.bench.edge_load import _drone, sim_jpegs
 from codrone.bench.edge_soak import _wait_ready, cpu_seconds, edge_process
 
 MODES = {

@@ -30,7 +30,7 @@ from pathlib import Path
 import aiohttp
 import numpy as np
 
-from codrone.bench.edge import _drone, sim_jpegs
+from codrone.bench.edge_load import _drone, sim_jpegs
 
 
 def _free_port() -> int:

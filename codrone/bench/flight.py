@@ -13,7 +13,7 @@ core's work) and wall time. Parts:
 - the camera per frame (``getCameraImage``, unchanged, + the buffer conversion + the
   analytic ground composite), and the composite alone; the images and depths must be
   equal;
-- whole :func:`codrone.sim_flight.fly` flights (NavNet, default 2 m/s, medium seed 1000);
+- whole :func:`codrone.sim.flight.fly` flights (NavNet, default 2 m/s, medium seed 1000);
   the two flight records must be equal, field for field.
 
 Then the estimate for the paper grid (``config/paper-eval.toml``): flights × time limit
@@ -280,8 +280,8 @@ def bench_fly(
     seed: int, difficulty: str, speed_m_s: float, seconds: float, rounds: int, policy: str
 ) -> dict[str, Any]:
     """Whole flights, before and after alternately (s per simulated second)."""
-    from codrone.policies import make_sim_policy
-    from codrone.sim_flight import fly
+    from codrone.sim.flight import fly
+    from codrone.sim.policies import make_sim_policy
     from navcore.caa import ControlParams
     from sitl_bridge.world import generate_world
 
@@ -316,8 +316,8 @@ def bench_runtimes(
 ) -> dict[str, Any]:
     """The same flight with NavNet on torch and on onnxruntime, alternately (CPU s per
     simulated s, medians), and whether the two flights ended alike."""
-    from codrone.policies import make_sim_policy
-    from codrone.sim_flight import fly
+    from codrone.sim.flight import fly
+    from codrone.sim.policies import make_sim_policy
     from navcore.caa import ControlParams
     from sitl_bridge.world import generate_world
 

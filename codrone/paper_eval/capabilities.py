@@ -1,11 +1,11 @@
 """What the evaluator on this checkout can fly, read from the code itself.
 
 A method is flown only when every part it names exists: its policy is in
-:data:`codrone.policies.SIM_POLICIES`, every keyword it passes is one the flight takes —
-a parameter of :func:`codrone.sim_flight.fly`, or, when the lab has
-:func:`codrone.sim_flight.fly_scheduled`, one of the scheduled route's keywords
+:data:`codrone.sim.policies.SIM_POLICIES`, every keyword it passes is one the flight takes —
+a parameter of :func:`codrone.sim.flight.fly`, or, when the lab has
+:func:`codrone.sim.flight.fly_scheduled`, one of the scheduled route's keywords
 (``scheduler``, ``trace``, ``rtt_ms``, ``profile``, ``edge_profile``, ``deadline_ms``,
-``vlm``, ``vlm_stall``: :data:`codrone.paper_eval.flight.SCHEDULED_KEYWORDS`) — its
+``vlm``, ``vlm_stall``: :data:`SCHEDULED_KEYWORDS`) — its
 scheduler is one :func:`navcore.scheduler.make_scheduler` knows, and its world kind is one
 that :func:`sitl_bridge.world.generate_world` knows. A method that needs a value built
 first (an object, not a name) gets one entry in :data:`OPTION_BUILDERS`.
@@ -27,6 +27,9 @@ PROVIDED_BY = {"scheduler": "the A2C scheduler", "trace": "the latency model and
                "rtt_ms": "the latency model", "profile": "the latency model",
                "edge_profile": "the latency model", "deadline_ms": "the latency model",
                "vlm": "the VLM module", "vlm_stall": "the VLM module"}  # fmt: skip
+# Keywords the scheduled route reads (the rest of a spec's keywords go to fly()).
+SCHEDULED_KEYWORDS = ("scheduler", "trace", "rtt_ms", "profile", "edge_profile", "deadline_ms",
+                      "vlm", "vlm_stall")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -47,9 +50,8 @@ class Capabilities:
 
 def detect() -> Capabilities:
     """The keywords a flight takes, the world kinds, policies and schedulers here."""
-    from codrone import sim_flight
-    from codrone.paper_eval.flight import SCHEDULED_KEYWORDS
-    from codrone.policies import SIM_POLICIES
+    from codrone.sim import flight as sim_flight
+    from codrone.sim.policies import SIM_POLICIES
     from sitl_bridge import world
 
     kinds = getattr(world, "WORLD_DIFFICULTIES", None) or world.DIFFICULTIES

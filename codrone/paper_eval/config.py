@@ -76,7 +76,7 @@ class PaperConfig:
     spot_check: SpotCheckConfig
     methods: dict[str, MethodConfig] = field(default_factory=dict)
     latency_options: tuple[tuple[str, Any], ...] = ()
-    nav_runtime: str = "torch"  # codrone.navnet_runtime: torch or onnx
+    nav_runtime: str = "torch"  # codrone.sim.navnet_runtime: torch or onnx
     bandwidth_speed_m_s: float = 1.5
     vlm_method: str = "codrone"
     vlm_ablation: str = "codrone-novlm"

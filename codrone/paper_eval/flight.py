@@ -3,11 +3,11 @@
 :func:`fly_spec` builds the world a :class:`FlightSpec` names and flies it one of two ways:
 
 - **scheduled** (the spec names a ``scheduler``: the paper's six methods):
-  :func:`codrone.sim_flight.fly_scheduled` with that scheduler, a
-  :class:`codrone.pipeline.Pipeline` over the latency model of the spec's compute
-  profiles, trace and RTT (:func:`codrone.latency_files.make_latency`; no trace: an ideal
+  :func:`codrone.sim.flight.fly_scheduled` with that scheduler, a
+  :class:`codrone.sim.pipeline.Pipeline` over the latency model of the spec's compute
+  profiles, trace and RTT (:func:`codrone.sim.latency_files.make_latency`; no trace: an ideal
   link, for ``local``, which never uses it), and the VLM module the spec names, if any;
-- **plain** (the references): :func:`codrone.sim_flight.fly` with the spec's policy and
+- **plain** (the references): :func:`codrone.sim.flight.fly` with the spec's policy and
   keywords, onboard with no latency.
 
 It returns the flight record as a dict with every field the record has, plus
@@ -22,7 +22,7 @@ import math
 import time
 from typing import Any
 
-from codrone.paper_eval.capabilities import build_options
+from codrone.paper_eval.capabilities import SCHEDULED_KEYWORDS, build_options
 from codrone.paper_eval.grid import FlightSpec
 from navcore.decision import NavDecision
 from navcore.frame import CameraFrame
@@ -55,21 +55,16 @@ class TimedPolicy:
 
 def _policy(spec: FlightSpec, world: Any) -> Any:
     if spec.policy == "expert":
-        from codrone.expert import ExpertPolicy
+        from codrone.sim.expert import ExpertPolicy
 
         return ExpertPolicy(world)
-    from codrone.policies import make_sim_policy
+    from codrone.sim.policies import make_sim_policy
 
     return make_sim_policy(spec.policy, spec.nav_runtime)
 
 
-# Keywords the scheduled route reads (the rest of a spec's keywords go to fly()).
-SCHEDULED_KEYWORDS = ("scheduler", "trace", "rtt_ms", "profile", "edge_profile", "deadline_ms",
-                      "vlm", "vlm_stall")  # fmt: skip
-
-
 def _vlm_params(kw: dict[str, Any]) -> Any:
-    """The VLM module's parameters: its defaults (``codrone.sim_vlm.SimVlmParams``, our
+    """The VLM module's parameters: its defaults (``codrone.sim.vlm.SimVlmParams``, our
     ``stalled`` trigger on beside the paper's two), or, with ``vlm_stall = false``, only
     the paper's triggers (``collision_swing``, ``depth_blocked``)."""
     if "vlm_stall" not in kw:
@@ -77,7 +72,7 @@ def _vlm_params(kw: dict[str, Any]) -> Any:
     stall = kw["vlm_stall"]
     if not isinstance(stall, bool):
         raise ValueError(f"vlm_stall must be true or false, not {stall!r}")
-    from codrone.sim_vlm import SimVlmParams
+    from codrone.sim.vlm import SimVlmParams
     from navcore.invocation import InvocationParams
 
     return SimVlmParams(invocation=InvocationParams(stalled_enabled=stall))
@@ -113,10 +108,15 @@ def timeline_rows(timeline: list[Any]) -> list[dict[str, Any]]:
 
 
 def _fly_scheduled(spec: FlightSpec, world: Any, control: Any) -> dict[str, Any]:
-    from codrone.latency_files import DEFAULT_EDGE, DEFAULT_ONBOARD, DEFAULT_RTT_MS, make_latency
-    from codrone.pipeline import Pipeline
-    from codrone.sim_flight import fly_scheduled
-    from codrone.sim_vlm import sim_vlm_named
+    from codrone.sim.flight import fly_scheduled
+    from codrone.sim.latency_files import (
+        DEFAULT_EDGE,
+        DEFAULT_ONBOARD,
+        DEFAULT_RTT_MS,
+        make_latency,
+    )
+    from codrone.sim.pipeline import Pipeline
+    from codrone.sim.vlm import sim_vlm_named
     from navcore.scheduler import make_scheduler
 
     kw = spec.fly_keywords()
@@ -163,7 +163,7 @@ def fly_spec(spec_dict: dict[str, Any]) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)  # one flight per core: no thread oversubscription
-    from codrone.sim_flight import fly
+    from codrone.sim.flight import fly
     from navcore.caa import ControlParams
     from sitl_bridge.world import generate_world
 

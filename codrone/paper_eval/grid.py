@@ -27,7 +27,7 @@ class FlightSpec:
     trace: str | None = None  # a bandwidth trace; None: the method does not use the link
     options: tuple[tuple[str, Any], ...] = ()  # further keywords for fly()
     timeline: bool = False  # record the per-decision timeline (the case study)
-    nav_runtime: str = "torch"  # what NavNet runs on (codrone.navnet_runtime)
+    nav_runtime: str = "torch"  # what NavNet runs on (codrone.sim.navnet_runtime)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -2,7 +2,7 @@
 
 Per flight: distance, end reason, QoN, end-to-end latency mean / min / max, actions taken
 and VLM sessions — each column present only when some flight record has the field. The
-record fields read (the contract with ``codrone.sim_flight.FlightRecord``):
+record fields read (the contract with ``codrone.sim.flight.FlightRecord``):
 
 - ``e2e_ms``: ``{"mean", "min", "max", ...}`` of a scheduled flight (one with a
   ``scheduler``) → columns ``e2e_latency_ms_mean`` / ``_min`` / ``_max``; a plain policy's

@@ -61,7 +61,7 @@ def run_spot_check(cfg: PaperConfig, caps: Capabilities, store: ResultStore, out
                    workers: int = 1) -> dict[str, Any]:  # fmt: skip
     """Fly the twins (if not stored yet) and their real-time runs; write and return
     ``out/spot_check.json``."""
-    from codrone.demo import run_demo
+    from codrone.demo.run import run_demo
 
     specs, note = spot_check_specs(cfg, caps)
     sc = cfg.spot_check

@@ -1,12 +1,12 @@
 """The navigation dataset, made in the simulator.
 
 Each world (seed, difficulty) is flown in simulated time by a *perturbed* copy of the
-privileged expert (:mod:`codrone.expert`) while every camera frame is stored with
+privileged expert (:mod:`codrone.sim.expert`) while every camera frame is stored with
 the *unperturbed* expert's labels for the pose it was taken from (DAgger-style: the
 network sees off-nominal states and learns how to recover from them):
 
 - ``steer`` ∈ [-1, 1]: the expert's steering command at that pose;
-- ``collision`` ∈ {0, 1}: the corridor rule of :class:`codrone.expert.CollisionOracle`.
+- ``collision`` ∈ {0, 1}: the corridor rule of :class:`codrone.sim.expert.CollisionOracle`.
 
 Perturbations (rates per sim second, drawn from a generator seeded by the world seed):
 speed — V_max redrawn in [0.8, 2.5] m/s every ~15 s; steering — Ornstein-Uhlenbeck noise
@@ -38,8 +38,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from codrone.expert import Expert
 from codrone.seeds import parse_seeds
+from codrone.sim.expert import Expert
 from navcore import caa
 from navcore.navnet import to_gray
 from sitl_bridge.frames import yaw_ned_to_world, yaw_world_to_ned
@@ -297,7 +297,7 @@ def make_dataset(
         "labels": {
             "steer": "expert steering command at the frame's pose, [-1, 1], + = right",
             "collision": "1 if a flight-band obstacle overlaps the corridor 5 m ahead, "
-            "±0.6 m across the heading (codrone.expert.CollisionOracle)",
+            "±0.6 m across the heading (codrone.sim.expert.CollisionOracle)",
         },
         "splits": splits,
         "shards": shards,

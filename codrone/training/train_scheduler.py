@@ -1,4 +1,4 @@
-"""``codrone train scheduler``: A2C (stable-baselines3) on :class:`~codrone.scheduler_env.
+"""``codrone train scheduler``: A2C (stable-baselines3) on :class:`~codrone.scheduler.env.
 SchedulerEnv`, vectorised over processes, then the actor exported to a tiny ``.npz`` that
 :class:`navcore.scheduler.MlpScheduler` runs with numpy alone.
 
@@ -27,7 +27,7 @@ def _make_env(rank: int, seed: int, kwargs: dict[str, Any]):
         import torch
 
         torch.set_num_threads(1)
-        from codrone.scheduler_env import SchedulerEnv
+        from codrone.scheduler.env import SchedulerEnv
 
         env = SchedulerEnv(**kwargs)
         env.reset(seed=seed + 1000 * rank)

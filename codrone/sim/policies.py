@@ -15,13 +15,13 @@ from navcore.decision import Policy
 
 
 def _navnet_depth() -> Policy:
-    from codrone.assisted import navnet_with_depth
+    from codrone.sim.assisted import navnet_with_depth
 
     return navnet_with_depth("standin")
 
 
 def _navnet_gtdepth() -> Policy:
-    from codrone.assisted import navnet_with_depth
+    from codrone.sim.assisted import navnet_with_depth
 
     return navnet_with_depth("gt")
 
@@ -39,15 +39,15 @@ _NAVNET_POLICIES = (*NAVNET_COLOURS, "navnet+depth", "navnet+gtdepth")
 
 def make_sim_policy(name: str, nav_runtime: str = "torch") -> Policy:
     """The policy ``name``; its NavNet, if it has one, on ``nav_runtime``
-    (:mod:`codrone.navnet_runtime`)."""
-    from codrone.navnet_runtime import check_runtime, make_navnet
+    (:mod:`codrone.sim.navnet_runtime`)."""
+    from codrone.sim.navnet_runtime import check_runtime, make_navnet
 
     if check_runtime(nav_runtime) == "torch" or name not in _NAVNET_POLICIES:
         return make_policy(name, SIM_POLICIES)
     if name in NAVNET_COLOURS:
         policy: Policy = make_navnet(NAVNET_COLOURS[name], nav_runtime)
         return policy
-    from codrone.assisted import navnet_with_depth
+    from codrone.sim.assisted import navnet_with_depth
 
     spec = "gt" if name == "navnet+gtdepth" else "standin"
     return navnet_with_depth(spec, navnet=make_navnet("gray", nav_runtime))

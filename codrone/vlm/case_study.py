@@ -33,9 +33,9 @@ async def _case(args: argparse.Namespace) -> dict[str, Any]:
     from cloud_tools.client import VlmClient, VlmConfig
     from cloud_tools.session import JsonlCallLog, VlmSession
     from cloud_tools.standin import StandinLatency, serve, standin_app
-    from codrone.sim_flight import take_off
-    from codrone.sim_vlm import SimExecutor, SimVlmParams
-    from codrone.vlm_standin_pilot import MapPilot
+    from codrone.sim.flight import take_off
+    from codrone.sim.vlm import SimExecutor, SimVlmParams
+    from codrone.vlm.standin_pilot import MapPilot
     from sitl_bridge.camera import Frame
     from sitl_bridge.road import Road
     from sitl_bridge.sim import SimCore

@@ -5,7 +5,7 @@ each placed 7 m ahead of a drone at 2 m on a straight road, and one ``flight.png
 (:func:`codrone.flight_plot.plot_flight`) of the privileged expert's first ``--seconds``
 of flight. Run::
 
-    PYTHONPATH=. .venv/bin/python -m codrone.world_pictures --out docs/img/worlds --seed 2
+    PYTHONPATH=. .venv/bin/python -m codrone.sim.world_pictures --out docs/img/worlds --seed 2
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from pathlib import Path
 
 import cv2
 
-from codrone.expert import ExpertPolicy
 from codrone.flight_plot import plot_flight
-from codrone.sim_flight import fly
+from codrone.sim.expert import ExpertPolicy
+from codrone.sim.flight import fly
 from navcore.caa import ControlParams
 from sitl_bridge.sim import SimConfig, SimCore
 from sitl_bridge.world import MIXES, Motion, Obstacle, generate_world, straight_world

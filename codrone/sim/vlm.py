@@ -1,7 +1,7 @@
 """The VLM module in simulated time: the same invocation strategy, governor, session and
 stand-in pilot as the real-time stack, without HTTP, with the same latency model.
 
-:class:`SimVlm` plugs into :func:`codrone.sim_flight.fly`. Each flown decision goes to
+:class:`SimVlm` plugs into :func:`codrone.sim.flight.fly`. Each flown decision goes to
 :class:`navcore.invocation.InvocationStrategy`; on a trigger a
 :class:`cloud_tools.session.VlmSession` runs with :class:`SimExecutor` — position targets
 on the simulated vehicle, stepping the simulator until within tolerance or a timeout — and
@@ -39,7 +39,7 @@ from cloud_tools.governor import Command
 from cloud_tools.prompt import encode_jpeg
 from cloud_tools.session import SessionAborted, SessionParams, SessionReport, VlmSession
 from cloud_tools.standin import StandinBrain, StandinEndpoint, StandinErrors, StandinLatency
-from codrone.vlm_standin_pilot import MapPilot
+from codrone.vlm.standin_pilot import MapPilot
 from navcore.decision import NavDecision
 from navcore.degage import DegageParams, DegageState, degage
 from navcore.invocation import InvocationParams, InvocationStrategy, Observation, risk_ahead
@@ -98,8 +98,8 @@ def session_depth(pipeline: Any) -> SessionDepth | None:
     (``navnet+depth``: the stand-in network; ``navnet+gtdepth``: true depth), a scheduled
     flight's depth network (the one its depth-assisted decisions use); None for a
     policy without depth."""
-    from codrone.assisted import DepthAssistedPolicy
-    from codrone.pipeline import Pipeline
+    from codrone.sim.assisted import DepthAssistedPolicy
+    from codrone.sim.pipeline import Pipeline
 
     if isinstance(pipeline, Pipeline):
         return SessionDepth(pipeline.depth_backend())

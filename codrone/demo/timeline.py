@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from codrone.demo_report import parse_action  # noqa: E402
+from codrone.demo.report import parse_action  # noqa: E402
 
 GAP_S = 1.0  # decisions further apart than this are not joined by a line
 

@@ -9,7 +9,7 @@ companion's decision loop has (docs/scheduler.md):
   drone flies the previous command;
 - **one inference in flight**: the next decision starts on the first camera frame
   captured at or after the previous command was flown (at most ``decision_hz``);
-- each decision: state ⟨θ, p, ap, w⟩ → scheduler → action → :class:`~codrone.pipeline.
+- each decision: state ⟨θ, p, ap, w⟩ → scheduler → action → :class:`~codrone.sim.pipeline.
   Pipeline` (where it runs, what it sees, how long it takes) → :func:`navcore.caa.caa` →
   ``vehicle.set_velocity_body`` at the flown time.
 
@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from codrone.pipeline import Outcome, Pipeline, PolicyPipeline
+from codrone.sim.pipeline import Outcome, Pipeline, PolicyPipeline
 from navcore import caa
 from navcore.frame import CameraFrame
 from navcore.qon import QonMeter
@@ -42,7 +42,7 @@ from sitl_bridge.sim import END_STOPPED, END_TIME_LIMIT, SimConfig, SimCore
 from sitl_bridge.world import WorldSpec
 
 if TYPE_CHECKING:
-    from codrone.sim_vlm import SimVlm
+    from codrone.sim.vlm import SimVlm
 
 TAKEOFF_TOLERANCE_M = 0.05
 RESCUE_GAIN_M, RESCUE_WINDOW_S = 5.0, 20.0
@@ -78,7 +78,7 @@ class FlightRecord:
     end_obstacle_moving: bool = False
     # Flight time spent off the road: more than half the road width from its centre (s).
     off_road_s: float = 0.0
-    # The VLM module (codrone.sim_vlm): "off", "none" (the ablation hover) or "standin".
+    # The VLM module (codrone.sim.vlm): "off", "none" (the ablation hover) or "standin".
     vlm: str = "off"
     vlm_sessions: int = 0
     vlm_calls: int = 0  # proposed calls, the rejected ones included
@@ -157,7 +157,7 @@ class SimFlight:
 
     ``pipeline``: a :class:`Pipeline` (scheduled) or :class:`PolicyPipeline`;
     ``link_offset_s``: where in the trace the flight starts; ``seed``: the latency draws
-    and the schedulers' coins. ``vlm`` (:class:`codrone.sim_vlm.SimVlm`) watches every
+    and the schedulers' coins. ``vlm`` (:class:`codrone.sim.vlm.SimVlm`) watches every
     flown decision and, on a trigger, runs a session in simulated time; navigation then
     resumes from rest ("stopped" is not declared during a session).
     """
@@ -317,7 +317,7 @@ class SimFlight:
         return info
 
     def _vlm_session(self, trigger) -> None:
-        from codrone.sim_vlm import SimExecutor, session_depth
+        from codrone.sim.vlm import SimExecutor, session_depth
 
         assert self.vlm is not None
         executor = SimExecutor(self.sim, self.t0, self._step, lambda: self.frame, self.vlm.params,
@@ -415,13 +415,13 @@ def fly(
     """Fly a plain ``policy`` (onboard, a fixed ``decision_latency_s``, 0 by default)
     through ``world`` for up to ``time_limit_s`` sim seconds. A policy with an
     ``observe(truth)`` method (the privileged expert) gets the ground truth first.
-    ``vlm`` (:class:`codrone.sim_vlm.SimVlm`, or its mode by name: ``"standin"``, or
+    ``vlm`` (:class:`codrone.sim.vlm.SimVlm`, or its mode by name: ``"standin"``, or
     ``"hover"`` / ``"none"`` for the paper's ablation; ``"off"`` or None for no module)
     watches every flown decision and, on a trigger, runs a session in simulated time."""
     if decision_latency_s < 0.0:
         raise ValueError("decision_latency_s must be >= 0")
     if isinstance(vlm, str):
-        from codrone.sim_vlm import sim_vlm_named
+        from codrone.sim.vlm import sim_vlm_named
 
         owned = sim_vlm_named(vlm, world)
         try:

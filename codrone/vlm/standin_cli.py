@@ -44,7 +44,7 @@ def add_standin_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_standin_cli(args: argparse.Namespace) -> int:
     from cloud_tools.standin import StandinErrors, StandinLatency, serve, standin_app
-    from codrone.vlm_standin_pilot import MapPilot
+    from codrone.vlm.standin_pilot import MapPilot
     from sitl_bridge.bridge import BridgeConfig, load_world
 
     try:

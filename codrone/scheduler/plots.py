@@ -1,10 +1,10 @@
 """Figures of docs/scheduler.md from the files ``codrone eval flights`` writes:
 the Fig. 15-style timeline (bandwidth, l, c, p, o over a flight) and the result table.
 
-    python -m codrone.scheduler_plots timeline out/scheduler/timeline_bw4.jsonl bw4 OUT.png
-    python -m codrone.scheduler_plots curves OUT.png RUN1.json RUN2.json …
-    python -m codrone.scheduler_plots merge OUT.json A.json B.json …
-    python -m codrone.scheduler_plots table out/scheduler/eval.json
+    python -m codrone.scheduler.plots timeline out/scheduler/timeline_bw4.jsonl bw4 OUT.png
+    python -m codrone.scheduler.plots curves OUT.png RUN1.json RUN2.json …
+    python -m codrone.scheduler.plots merge OUT.json A.json B.json …
+    python -m codrone.scheduler.plots table out/scheduler/eval.json
 """
 
 from __future__ import annotations
@@ -97,7 +97,7 @@ def plot_curves(summaries: list[str | Path], png: str | Path) -> Path:
 def merge_results(paths: list[str | Path], out: str | Path) -> Path:
     """One result from several ``eval flights`` JSONs (e.g. more seeds run later): records
     joined per (scheduler, trace, speed), aggregates recomputed."""
-    from codrone.sim_flight import FlightRecord, aggregate
+    from codrone.sim.flight import FlightRecord, aggregate
 
     runs: dict[tuple, dict] = {}
     seeds: list[int] = []

@@ -1,6 +1,6 @@
 """``codrone eval flights``: closed-loop flights in simulated time, many seeds, one JSON.
 
-Each flight is :func:`codrone.sim_flight.fly` — the same SimCore physics and camera,
+Each flight is :func:`codrone.sim.flight.fly` — the same SimCore physics and camera,
 the same :mod:`navcore.caa` control law as the real-time stack — for one (policy,
 speed, seed). Policies: ``expert`` (privileged, reads the world), ``simple`` (the spine's
 ``sim-simple`` stand-in on ground-truth depth), ``navnet`` and ``navnet-rgb`` (the
@@ -92,11 +92,11 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _sim_vlm(mode: str, world, seed: int, options: dict[str, Any]):
-    """The flight's VLM module through :func:`codrone.sim_vlm.sim_vlm_named` (the one
+    """The flight's VLM module through :func:`codrone.sim.vlm.sim_vlm_named` (the one
     ``eval paper`` flies with), with this command's options; None for ``off``."""
     from cloud_tools.session import SessionParams
     from cloud_tools.standin import StandinLatency
-    from codrone.sim_vlm import SimVlmParams, sim_vlm_named
+    from codrone.sim.vlm import SimVlmParams, sim_vlm_named
     from navcore.invocation import InvocationParams
 
     params = SimVlmParams(
@@ -112,17 +112,17 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)  # one flight per core: no thread oversubscription
-    from codrone.expert import ExpertPolicy
-    from codrone.policies import make_sim_policy
-    from codrone.sim_flight import fly, fly_scheduled
+    from codrone.sim.expert import ExpertPolicy
+    from codrone.sim.flight import fly, fly_scheduled
+    from codrone.sim.policies import make_sim_policy
     from navcore.caa import ControlParams
     from sitl_bridge.world import generate_world
 
     world = generate_world(job["seed"], job["difficulty"])
     control = ControlParams(v_max_m_s=job["speed"])
     if job.get("scheduler"):
-        from codrone.latency_files import make_latency
-        from codrone.pipeline import Pipeline
+        from codrone.sim.latency_files import make_latency
+        from codrone.sim.pipeline import Pipeline
         from navcore.scheduler import make_scheduler
 
         scheduler = make_scheduler(job["scheduler"])
@@ -180,7 +180,7 @@ def run_flights(
     """Fly every (policy, VLM mode, speed, seed) — or, with ``schedulers``, every
     (scheduler, trace, speed, seed); return ``{"config", "runs": [...]}`` where each run has its
     ``records`` (seed order) and ``aggregate``."""
-    from codrone.sim_flight import FlightRecord, aggregate
+    from codrone.sim.flight import FlightRecord, aggregate
 
     base = {"difficulty": difficulty, "time_limit": time_limit_s, "latency_ms": latency_ms,
             "rtt_ms": rtt_ms, "profile": profile, "edge_profile": edge_profile,

@@ -16,7 +16,7 @@ flight. Then, as on any stop — a part that fails to start or exits mid-flight,
 SIGTERM — the parts stop in order: the companion first (it lands and disarms while the
 simulator still runs), then the VLM stand-in, the edge, the bridge. A failure is one line
 naming the part and its log, and a non-zero exit code. Each part runs in a process group
-of its own, and the whole group is stopped (``codrone.demo_parts``).
+of its own, and the whole group is stopped (``codrone.demo.parts``).
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from codrone.demo_parts import Part, PartFailed, http_ok
-from codrone.demo_report import (
+from codrone.demo.parts import Part, PartFailed, http_ok
+from codrone.demo.report import (
     format_summary,
     read_jsonl,
     summarise,
@@ -306,7 +306,7 @@ def _plots(
     plan: DemoPlan, args: argparse.Namespace, result: dict[str, Any],
     decisions: list[dict[str, Any]], calls: list[dict[str, Any]], summary: dict[str, Any],
 ) -> None:  # fmt: skip
-    from codrone.demo_timeline import plot_timeline
+    from codrone.demo.timeline import plot_timeline
     from codrone.flight_plot import plot_flight
     from sitl_bridge.bridge import BridgeConfig, load_world
 

@@ -28,7 +28,7 @@ import math
 from dataclasses import dataclass
 
 from cloud_tools.standin import DONE_TEXT, PastCall, PilotMove
-from codrone.expert import reaches_flight_band
+from codrone.sim.expert import reaches_flight_band
 from sitl_bridge.road import Road
 from sitl_bridge.world import Obstacle, WorldSpec
 

@@ -1,5 +1,5 @@
 """The scheduler's training environment: one step = one scheduling decision of a
-simulated-time flight (:class:`codrone.sim_flight.SimFlight`) through the latency model
+simulated-time flight (:class:`codrone.sim.flight.SimFlight`) through the latency model
 and a bandwidth trace.
 
 - observation: ⟨θ, p, ap, w⟩ normalised to [-1, 1]⁴ (:func:`navcore.scheduler.features`);
@@ -27,9 +27,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from codrone.latency_files import make_latency
-from codrone.pipeline import Pipeline
-from codrone.sim_flight import SimFlight
+from codrone.sim.flight import SimFlight
+from codrone.sim.latency_files import make_latency
+from codrone.sim.pipeline import Pipeline
 from navcore.caa import ControlParams
 from navcore.scheduler import ACTION_SETS
 from sitl_bridge.world import generate_world

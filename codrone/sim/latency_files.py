@@ -24,7 +24,7 @@ from navcore.latency import (
     parse_profile,
 )
 
-PROFILE_DIR = Path(__file__).resolve().parent.parent / "navcore" / "data" / "profiles"
+PROFILE_DIR = Path(__file__).resolve().parents[2] / "navcore" / "data" / "profiles"
 DEFAULT_ONBOARD, DEFAULT_EDGE, DEFAULT_TRACE, DEFAULT_RTT_MS = (
     "jetson-nano", "gpu-workstation", "bw1", 40.0,
 )  # fmt: skip

@@ -53,7 +53,7 @@ class Pipeline:
         self, latency: LatencyModel, nav_colour: str = "gray", deadline_s: float = 0.25,
         depth_spec: str = "standin", nav_runtime: str = "torch",
     ) -> None:  # fmt: skip
-        from codrone.navnet_runtime import make_navnet
+        from codrone.sim.navnet_runtime import make_navnet
 
         if not (math.isfinite(deadline_s) and deadline_s > 0):
             raise ValueError("deadline_s must be > 0")

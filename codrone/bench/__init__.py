@@ -1,0 +1,1 @@
+"""``codrone bench``: the simulator, NavNet, whole flights and the edge, measured."""

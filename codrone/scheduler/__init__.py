@@ -1,0 +1,1 @@
+"""The scheduler's lab: the gymnasium environment, the bandwidth traces and the figures."""
