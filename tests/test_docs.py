@@ -39,13 +39,27 @@ def _argv(line: str) -> list[str] | None:
     return words or None  # a bare `codrone` names the program, it runs nothing
 
 
-def codrone_commands(text: str) -> list[list[str]]:
-    """Every ``codrone`` command in the fenced blocks and the inline code of ``text``."""
+def codrone_commands(text: str, spans: bool = True) -> list[list[str]]:
+    """Every ``codrone`` command in the fenced blocks (and, with ``spans``, the inline
+    code) of ``text``."""
     lines = []
     for block in FENCE.findall(text):
         lines += block.replace("\\\n", " ").splitlines()
-    lines += SPAN.findall(FENCE.sub("", text))
+    if spans:
+        lines += SPAN.findall(FENCE.sub("", text))
     return [argv for argv in map(_argv, lines) if argv is not None]
+
+
+# The docs' placeholders, each filled with one of the values the doc lists for it.
+PLACEHOLDERS = {"MIX": "mixed", "$MIX": "mixed", "$w": "mixed", "N": "2"}
+SYNOPSIS = ("[", "|", "...", "…")  # a usage summary, not a command to run
+
+
+def runnable(argv: list[str]) -> list[str] | None:
+    """``argv`` with its placeholders filled, or None for a usage summary."""
+    if any(mark in word for word in argv for mark in SYNOPSIS):
+        return None
+    return [PLACEHOLDERS.get(word, word) for word in argv]
 
 
 def parse_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str | None:
@@ -66,12 +80,29 @@ def test_every_codrone_command_in_the_readme_and_the_results_parses(doc, at_leas
     assert not errors, errors
 
 
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: p.name)
+def test_every_codrone_command_block_of_the_docs_parses(doc, capsys):
+    # The other docs quote commands inline in prose (``codrone bench``, one flag), so
+    # only their fenced blocks are commands; placeholders are filled, usage skipped.
+    commands = [c for c in map(runnable, codrone_commands(doc.read_text(), False)) if c]
+    errors = {shlex.join(c): e for c in commands if (e := parse_error(c, capsys))}
+    assert not errors, errors
+
+
 def test_a_made_up_flag_or_value_does_not_parse(capsys):
     assert parse_error(["eval", "flights", "--policy", "navnet", "--speed", "2"], capsys) is None
     assert "--no-such-flag" in parse_error(["eval", "flights", "--no-such-flag"], capsys)
     assert parse_error(["eval", "flights", "--difficulty", "MIX"], capsys) is not None
     assert parse_error(["bench", "sim", "--seconds", "thirty"], capsys) is not None
     assert parse_error(["no-such-command"], capsys) is not None
+
+
+def test_placeholders_are_filled_and_usage_summaries_skipped():
+    assert runnable(["eval", "flights", "--difficulty", "MIX"]) == [
+        "eval", "flights", "--difficulty", "mixed"]  # fmt: skip
+    assert runnable(["sitl", "[--seed", "N]"]) is None
+    assert runnable(["eval", "flights", "--difficulty", "mix"]) == [
+        "eval", "flights", "--difficulty", "mix"]  # fmt: skip
 
 
 def test_commands_are_found_in_blocks_spans_and_continued_lines():
