@@ -151,10 +151,11 @@ _FILE_SUFFIXES = (".py", ".md", ".json", ".jsonl", ".toml", ".log", ".service", 
 
 
 def broken_references(text: str, root: Path = ROOT) -> list[str]:
-    """The repository paths and dotted module names in ``text``'s inline code that do not
+    """The repository paths and dotted module names in ``text``'s code that do not
     exist (a path with a placeholder, ``FILE`` or ``MIX``, is not checked)."""
     broken = []
-    for span in SPAN.findall(text):
+    fenced = [line for block in FENCE.findall(text) for line in block.splitlines()]
+    for span in SPAN.findall(FENCE.sub("", text)) + fenced:
         for word in span.split():
             word = word.strip("(),;:")
             placeholder = _PLACEHOLDER.search(word)
@@ -173,9 +174,11 @@ def test_every_file_and_module_a_doc_names_exists(doc):
 
 def test_a_moved_module_or_file_is_a_broken_reference():
     text = ("`codrone/sim/flight.py`, `codrone.sim.flight.fly`, `codrone/sim_flight.py`, "
-            "`codrone.sim_flight.fly`, `codrone.sim.flight.no_such_name`, `docs/data/FILE.json`")
+            "`codrone.sim_flight.fly`, `codrone.sim.flight.no_such_name`, `docs/data/FILE.json`"
+            "\n```sh\npython -m codrone.scheduler.plots table\npython -m codrone.traces\n```\n")
     assert broken_references(text) == [
-        "codrone/sim_flight.py", "codrone.sim_flight.fly", "codrone.sim.flight.no_such_name"
+        "codrone/sim_flight.py", "codrone.sim_flight.fly", "codrone.sim.flight.no_such_name",
+        "codrone.traces",
     ]  # fmt: skip
 
 
