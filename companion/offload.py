@@ -223,7 +223,7 @@ class EdgeClient:
         try:
             left = deadline_s - (time.monotonic() - t_start)
             async with asyncio.timeout(left):
-                reply = await self._exchange(frame, action, body, prev, t_start)
+                reply = await self._exchange(frame, action, body, prev, t_start, deadline_s)
         except TimeoutError:
             self.estimator.add_failure(len(body), time.monotonic() - t_start)
             raise OffloadError("timeout", f"no answer within {deadline_s * 1e3:.0f} ms") from None
@@ -236,7 +236,7 @@ class EdgeClient:
 
     async def _exchange(
         self, frame: CameraFrame, action: OffloadAction, body: bytes,
-        prev: ControlState | None, t_start: float,
+        prev: ControlState | None, t_start: float, deadline_s: float,
     ) -> EdgeReply:  # fmt: skip
         params = {"drone": self.drone_id, "t": f"{frame.t_capture_s:.6f}",
                   "depth": "1" if action.depth else "0"}  # fmt: skip
@@ -247,9 +247,10 @@ class EdgeClient:
         if self.shaper is not None:
             await asyncio.sleep(self.shaper.up_delay_s(len(body), time.monotonic() - self._t0))
         assert self._session is not None
-        async with self._session.post(
-            self.url, data=body, params=params, headers={"Content-Type": "image/jpeg"}
-        ) as resp:
+        # What is left of the deadline, so the edge drops the request once nobody waits.
+        left_ms = max(0.0, deadline_s - (time.monotonic() - t_start)) * 1e3
+        headers = {"Content-Type": "image/jpeg", "Codrone-Deadline-Ms": f"{left_ms:.0f}"}
+        async with self._session.post(self.url, data=body, params=params, headers=headers) as resp:
             raw = await resp.read()
             if resp.status != 200:
                 raise OffloadError(f"http_{resp.status}", raw[:200].decode("utf-8", "replace"))

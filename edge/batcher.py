@@ -11,6 +11,11 @@ the wrong length, the metrics callback) fails that batch's futures and the colle
 on. Should it end anyway, a done-callback logs it and marks the batcher dead: ``submit``
 then fails at once (``BatcherDead``) instead of waiting for a timeout, and ``healthy``
 is false, which the service's ``/readyz`` reports as 503.
+
+Nothing runs for a caller that has gone: an item whose waiter was cancelled (the client
+disconnected, the handler was cancelled) or whose ``deadline`` has passed is dropped
+when its batch is formed. At most ``max_queue`` items are admitted and unanswered at
+once; ``submit`` raises ``QueueFull`` at once past that (the service answers 503).
 """
 
 from __future__ import annotations
@@ -38,6 +43,17 @@ class BatcherDead(BatcherClosed):
     """The collector task ended on its own (a bug): nothing queued will ever run."""
 
 
+class QueueFull(RuntimeError):
+    """``max_queue`` items are already waiting or running: come back later."""
+
+
+class DeadlinePassed(TimeoutError):
+    """The item's deadline passed before its batch ran; the model never saw it."""
+
+
+_Entry = tuple[In, asyncio.Future[Out], float | None]  # item, its waiter, its deadline
+
+
 class MicroBatcher(Generic[In, Out]):
     def __init__(
         self,
@@ -45,13 +61,18 @@ class MicroBatcher(Generic[In, Out]):
         max_batch: int = 16,
         wait_s: float = 0.005,
         on_batch: Callable[[int, float], None] | None = None,
+        max_queue: int = 64,
     ) -> None:
         """``on_batch(size, seconds)`` is called after each batch (metrics)."""
-        if max_batch < 1 or wait_s < 0:
-            raise ValueError("max_batch must be >= 1 and wait_s >= 0")
+        if max_batch < 1 or wait_s < 0 or max_queue < 1:
+            raise ValueError("max_batch and max_queue must be >= 1 and wait_s >= 0")
         self.run_batch, self.max_batch, self.wait_s = run_batch, max_batch, wait_s
-        self.on_batch = on_batch
-        self._queue: asyncio.Queue[tuple[In, asyncio.Future[Out]]] = asyncio.Queue()
+        self.on_batch, self.max_queue = on_batch, max_queue
+        # Admitted and not yet answered (queued or running), counted by the futures
+        # themselves: a cancelled waiter frees its place at once, not when collected.
+        self.pending = 0
+        self.dropped = 0  # items never run: caller gone or deadline passed
+        self._queue: asyncio.Queue[_Entry[In, Out]] = asyncio.Queue()
         self._executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="batch")
         self._task: asyncio.Task[None] | None = None
         self._closing = False
@@ -77,9 +98,13 @@ class MicroBatcher(Generic[In, Out]):
                      exc_info=exc)  # fmt: skip
         self._fail_queued(BatcherDead(f"micro-batcher died: {self.death!r}"))
 
+    @property
+    def full(self) -> bool:
+        return self.pending >= self.max_queue
+
     def _fail_queued(self, exc: BatcherClosed) -> None:
         while not self._queue.empty():
-            _, fut = self._queue.get_nowait()
+            _, fut, _ = self._queue.get_nowait()
             if not fut.done():
                 fut.set_exception(exc)
 
@@ -91,18 +116,42 @@ class MicroBatcher(Generic[In, Out]):
         self._fail_queued(BatcherClosed("edge shutting down"))
         self._executor.shutdown(wait=False, cancel_futures=True)
 
-    async def submit(self, item: In) -> Out:
+    async def submit(self, item: In, deadline: float | None = None) -> Out:
         """Queue ``item``; its result, or the batch's exception. Callers bound the wait.
 
-        Raises ``BatcherClosed`` when not running, ``BatcherDead`` at once when the
+        ``deadline`` (the loop's clock, ``loop.time()``): past it the item is dropped
+        unrun (``DeadlinePassed``). Raises ``QueueFull`` at once when ``max_queue`` items
+        are pending, ``BatcherClosed`` when not running, ``BatcherDead`` at once when the
         collector has died (rather than leaving the caller to its timeout)."""
         if self._task is None:
             raise BatcherClosed("batcher not running")
         if not self.healthy:
             raise BatcherDead(f"micro-batcher died: {self.death!r}")
+        if self.full:
+            raise QueueFull(f"{self.pending} requests pending (max_queue {self.max_queue})")
         fut: asyncio.Future[Out] = asyncio.get_running_loop().create_future()
-        self._queue.put_nowait((item, fut))  # unbounded queue: never blocks
+        self.pending += 1
+        fut.add_done_callback(self._answered)
+        self._queue.put_nowait((item, fut, deadline))  # bounded by ``pending`` above
         return await fut
+
+    def _answered(self, fut: asyncio.Future[Out]) -> None:
+        self.pending -= 1
+
+    def _live(self, batch: list[_Entry[In, Out]], now: float) -> list[_Entry[In, Out]]:
+        """The entries still worth running: waiter there, deadline not passed."""
+        live = []
+        for entry in batch:
+            _, fut, deadline = entry
+            if fut.done():  # caller gave up (cancelled): never reaches the model
+                self.dropped += 1
+                continue
+            if deadline is not None and now >= deadline:
+                fut.set_exception(DeadlinePassed("deadline passed in the queue"))
+                self.dropped += 1
+                continue
+            live.append(entry)
+        return live
 
     async def _collect(self) -> None:
         loop = asyncio.get_running_loop()
@@ -123,7 +172,7 @@ class MicroBatcher(Generic[In, Out]):
                         batch.append(await self._queue.get())
                 except TimeoutError:
                     break
-            live = [(item, fut) for item, fut in batch if not fut.done()]  # caller gave up
+            live = self._live(batch, loop.time())
             if not live:
                 continue
             try:
@@ -139,19 +188,17 @@ class MicroBatcher(Generic[In, Out]):
                 raise
 
     @staticmethod
-    def _fail(live: list[tuple[In, asyncio.Future[Out]]], exc: BaseException) -> None:
-        for _, fut in live:
+    def _fail(live: list[_Entry[In, Out]], exc: BaseException) -> None:
+        for _, fut, _ in live:
             if not fut.done():
                 fut.set_exception(exc)
 
-    async def _run_one(
-        self, loop: asyncio.AbstractEventLoop, live: list[tuple[In, asyncio.Future[Out]]]
-    ) -> None:
+    async def _run_one(self, loop: asyncio.AbstractEventLoop, live: list[_Entry[In, Out]]) -> None:
         t0 = time.perf_counter()
-        outs = await loop.run_in_executor(self._executor, self.run_batch, [i for i, _ in live])
+        outs = await loop.run_in_executor(self._executor, self.run_batch, [e[0] for e in live])
         if len(outs) != len(live):
             raise RuntimeError(f"run_batch returned {len(outs)} results for {len(live)} items")
-        for (_, fut), out in zip(live, outs, strict=True):
+        for (_, fut, _), out in zip(live, outs, strict=True):
             if not fut.done():
                 fut.set_result(out)
         if self.on_batch is not None:

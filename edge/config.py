@@ -38,6 +38,14 @@ class EdgeSettings:
     max_height_px: int = 2048
     min_side_px: int = 16
     request_timeout_s: float = 5.0
+    # Slow or idle clients: a connection must send a whole request head within
+    # header_timeout_s (it is also the idle keep-alive limit) and its body within
+    # body_timeout_s. At most max_connections at once, fewer if the fd limit is lower
+    # (edge.listener). At most max_queue requests admitted and unanswered; more get 503.
+    header_timeout_s: float = 10.0
+    body_timeout_s: float = 10.0
+    max_connections: int = 1024
+    max_queue: int = 64
     # Micro-batching: gather requests for up to batch_wait_ms or max_batch of them.
     batch_wait_ms: float = 5.0
     max_batch: int = 16
@@ -62,7 +70,8 @@ class EdgeSettings:
         positive = ("max_body_bytes", "max_width_px", "max_height_px", "min_side_px",
                     "request_timeout_s", "max_batch", "drone_state_ttl_s", "max_drones",
                     "v_max_m_s", "load_timeout_s", "torch_threads", "depth_input_size",
-                    "access_log_sample")  # fmt: skip
+                    "access_log_sample", "header_timeout_s", "body_timeout_s",
+                    "max_connections", "max_queue")  # fmt: skip
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):

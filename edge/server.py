@@ -9,6 +9,8 @@ import asyncio
 import contextlib
 import logging
 import signal
+from collections.abc import Callable
+from typing import Any
 
 from aiohttp import web
 
@@ -36,25 +38,57 @@ def add_edge_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-async def serve(settings: EdgeSettings, stop: asyncio.Event, navigator=None) -> None:
-    """Serve until ``stop`` is set. Model loading happens in the app's cleanup context."""
+def runner_options(settings: EdgeSettings) -> dict[str, Any]:
+    """aiohttp's own server options for the edge (``web.AppRunner`` keywords)."""
+    return {
+        # A connection that has not sent a whole request head this long after connecting
+        # (or after its last reply) is closed: aiohttp's keep-alive timer runs from the
+        # connection's start, so this is the header timeout too.
+        "keepalive_timeout": settings.header_timeout_s,
+        # A client that disconnects cancels its handler: its request leaves the
+        # micro-batcher's queue before a model sees it.
+        "handler_cancellation": True,
+        # After an early reply (413, 408), read and drop the rest of a body for at most
+        # this long, then close: a slow sender cannot hold the connection on.
+        "lingering_time": 1.0,
+        "handle_signals": False,
+    }
+
+
+async def serve(
+    settings: EdgeSettings,
+    stop: asyncio.Event,
+    navigator=None,
+    on_listening: Callable[[int], None] | None = None,
+) -> None:
+    """Serve until ``stop`` is set. Model loading happens in the app's cleanup context.
+    ``on_listening(port)`` is told the bound port (``port = 0`` picks a free one)."""
     from edge.access_log import access_logger_class
-    from edge.service import create_app
+    from edge.listener import connection_limit, start_listener
+    from edge.service import TRUSTED, create_app
 
     logger_class = access_logger_class(settings.access_log, settings.access_log_sample)
-    runner = web.AppRunner(create_app(settings, navigator), handle_signals=False,
-                           access_log_class=logger_class)  # fmt: skip
+    app = create_app(settings, navigator)
+    runner = web.AppRunner(app, access_log_class=logger_class, **runner_options(settings))
+    limit = connection_limit(settings.max_connections)
     await runner.setup()  # loads the models (bounded by load_timeout_s)
+    listener = None
     try:
-        site = web.TCPSite(runner, settings.host, settings.port)
-        await site.start()
-        log.info("edge listening on http://%s:%d", settings.host, settings.port)
+        listener, _ = await start_listener(runner, settings.host, settings.port, limit,
+                                           app[TRUSTED])  # fmt: skip
+        port = listener.sockets[0].getsockname()[1]
+        log.info("edge listening on http://%s:%d (at most %d connections)",
+                 settings.host, port, limit)  # fmt: skip
+        if on_listening is not None:
+            on_listening(port)
         with contextlib.suppress(Exception):
             from runtime_kit.notify import ServiceNotifier
 
-            ServiceNotifier().ready(f"edge on {settings.host}:{settings.port}")
+            ServiceNotifier().ready(f"edge on {settings.host}:{port}")
         await stop.wait()
     finally:
+        if listener is not None:
+            listener.close()  # no new connections; runner.cleanup() ends the open ones
         await asyncio.wait_for(runner.cleanup(), timeout=10.0)
 
 

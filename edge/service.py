@@ -16,6 +16,13 @@ Routes:
 Every bad request gets a 4xx JSON ``{"error": ..., "detail": ...}``; nothing a client
 sends can take the service down. Auth: ``Authorization: Bearer <token>`` when a token is
 set (constant-time comparison).
+
+Nothing is computed for a client that has gone: a disconnect cancels the handler (aiohttp's
+``handler_cancellation``, :func:`edge.server.runner_options`) and its request leaves the
+micro-batcher unrun; it is counted as ``client_disconnected``. The companion sends
+``Codrone-Deadline-Ms`` (how long it still waits, in ms, by its own clock): past that the
+request is dropped before a model sees it (503 ``deadline_passed``). A full queue answers
+503 ``overloaded`` with ``Retry-After`` at once.
 """
 
 from __future__ import annotations
@@ -29,13 +36,14 @@ import logging
 import math
 import re
 import time
+import weakref
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 
 import numpy as np
 from aiohttp import web
 
-from edge.batcher import BatcherDead, MicroBatcher
+from edge.batcher import BatcherDead, MicroBatcher, QueueFull
 from edge.config import EdgeSettings
 from edge.depth.base import DepthBackend
 from edge.metrics import EdgeMetrics
@@ -59,10 +67,19 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "theta": (-math.pi / 2 - 1e-6, math.pi / 2 + 1e-6, "rad"),
 }
 
+# The companion's deadline: milliseconds it still waits for this reply (by its clock,
+# relative, so the two clocks need not agree). A minute is beyond any decision deadline.
+DEADLINE_HEADER = "Codrone-Deadline-Ms"
+MAX_DEADLINE_MS = 60_000.0
+RETRY_AFTER = {"Retry-After": "1"}
+
 SETTINGS = web.AppKey("settings", EdgeSettings)
 METRICS = web.AppKey("metrics", EdgeMetrics)
 STATE: web.AppKey[ServiceState] = web.AppKey("state")
 OPENAPI = web.AppKey("openapi", dict)
+# Transports of connections that passed the bearer check: the connection cap
+# (edge.listener) never pushes these out for a newcomer.
+TRUSTED = web.AppKey("trusted", weakref.WeakSet)
 
 # Compact JSON: no spaces after separators (a reply is ~15 % smaller, and quicker to write).
 _dumps = functools.partial(json.dumps, separators=(",", ":"))
@@ -80,9 +97,11 @@ class ServiceState:
 
 
 class RequestError(Exception):
-    def __init__(self, status: int, error: str, detail: str) -> None:
+    def __init__(
+        self, status: int, error: str, detail: str, headers: dict[str, str] | None = None
+    ) -> None:
         super().__init__(detail)
-        self.status, self.error, self.detail = status, error, detail
+        self.status, self.error, self.detail, self.headers = status, error, detail, headers
 
 
 def _json_error(
@@ -102,13 +121,22 @@ async def errors_middleware(request: web.Request, handler) -> web.StreamResponse
         response = await handler(request)
     except RequestError as exc:
         metrics.outcome(request.path, exc.error)
-        return _json_error(exc.status, exc.error, exc.detail)
+        return _json_error(exc.status, exc.error, exc.detail, exc.headers)
     except web.HTTPException as exc:  # aiohttp's own: 404, 405, 413 from client_max_size
         metrics.outcome(request.path, f"http_{exc.status}")
         # Keep the headers HTTP requires of the status (Allow on a 405, RFC 9110 15.5.6).
         keep = {k: v for k, v in exc.headers.items() if k.lower() == "allow"}
         error = exc.reason.lower().replace(" ", "_")
         return _json_error(exc.status, error, exc.text or "", keep)
+    except asyncio.CancelledError:
+        # aiohttp cancels the handler when the client disconnects (transport gone), and
+        # on shutdown (transport still there: not the client's doing, not counted).
+        if request.transport is None:
+            _client_gone(request)
+        raise
+    except ConnectionError:  # the upload broke off: the client's doing, not the edge's
+        _client_gone(request)
+        return _json_error(400, "client_disconnected", "the connection was lost")
     except Exception:
         log.exception("internal error on %s", request.path)
         metrics.outcome(request.path, "internal_error")
@@ -117,13 +145,51 @@ async def errors_middleware(request: web.Request, handler) -> web.StreamResponse
     return response
 
 
+def _client_gone(request: web.Request) -> None:
+    """One line, no traceback: a dropped upload is routine on a radio link."""
+    request.app[METRICS].outcome(request.path, "client_disconnected")
+    log.info("client %s went away during %s", request.remote, request.path)
+
+
 def _check_auth(request: web.Request, token: str) -> None:
-    if not token:
-        return
-    header = request.headers.get("Authorization", "")
-    scheme, _, given = header.partition(" ")
-    if scheme.lower() != "bearer" or not hmac.compare_digest(given.encode(), token.encode()):
-        raise RequestError(401, "unauthorized", "missing or wrong bearer token")
+    if token:
+        header = request.headers.get("Authorization", "")
+        scheme, _, given = header.partition(" ")
+        # aiohttp decodes header bytes as UTF-8 with surrogateescape; encoding back the
+        # same way gives the bytes as sent, so a non-UTF-8 token is just a wrong one.
+        sent = given.encode("utf-8", "surrogateescape")
+        if scheme.lower() != "bearer" or not hmac.compare_digest(sent, token.encode()):
+            raise RequestError(401, "unauthorized", "missing or wrong bearer token")
+    if request.transport is not None:
+        request.app[TRUSTED].add(request.transport)
+
+
+def _deadline(request: web.Request) -> float | None:
+    """The companion's deadline on the loop's clock, or None when it sent none."""
+    values = request.headers.getall(DEADLINE_HEADER, [])
+    if not values:
+        return None
+    try:
+        if len(values) > 1:
+            raise ValueError
+        ms = float(values[0])
+    except ValueError:
+        raise RequestError(400, "bad_header", f"{DEADLINE_HEADER} must be one number") from None
+    if not 0.0 <= ms <= MAX_DEADLINE_MS:  # also refuses NaN and ±inf
+        raise RequestError(
+            400, "bad_header", f"{DEADLINE_HEADER} must be in [0, {MAX_DEADLINE_MS:g}] ms"
+        )
+    return asyncio.get_running_loop().time() + ms / 1e3
+
+
+def _left_s(deadline: float | None, cap_s: float) -> float:
+    """Seconds to wait: ``cap_s``, less if the deadline comes sooner; 503 if it is past."""
+    if deadline is None:
+        return cap_s
+    left = deadline - asyncio.get_running_loop().time()
+    if left <= 0:
+        raise RequestError(503, "deadline_passed", "the companion's deadline has passed")
+    return min(cap_s, left)
 
 
 def _parse_query(request: web.Request) -> tuple[str, float, bool, tuple[float, float] | None]:
@@ -176,7 +242,16 @@ async def navigate(request: web.Request) -> web.Response:
         raise RequestError(503, "not_ready", "the micro-batcher has died; restart the edge")
     if want_depth and state.navigator.depth is None:
         raise RequestError(422, "no_depth_model", "this edge runs no depth model")
-    body = await request.read()  # client_max_size bounds it (413)
+    deadline = _deadline(request)
+    if state.batcher.full:  # at once, before the upload is read
+        raise RequestError(503, "overloaded", "the edge's queue is full", RETRY_AFTER)
+    try:
+        # client_max_size bounds the size (413); this, the time a slow sender may take.
+        async with asyncio.timeout(_left_s(deadline, settings.body_timeout_s)):
+            body = await request.read()
+    except TimeoutError:
+        _left_s(deadline, math.inf)  # the deadline's 503 when that is what ran out
+        raise RequestError(408, "body_timeout", "the body did not arrive in time") from None
     t0 = time.perf_counter()
     try:
         # Header, size limits and EOI here; the decode itself runs in the batch thread.
@@ -191,11 +266,14 @@ async def navigate(request: web.Request) -> web.Response:
     t1 = time.perf_counter()
     with metrics.in_flight.track_inprogress():
         try:
-            async with asyncio.timeout(settings.request_timeout_s):
-                result: NavResult | Refused = await state.batcher.submit(job)
+            async with asyncio.timeout(_left_s(deadline, settings.request_timeout_s)):
+                result: NavResult | Refused = await state.batcher.submit(job, deadline)
         except BatcherDead:
             raise RequestError(503, "not_ready", "the micro-batcher has died") from None
-        except TimeoutError:
+        except QueueFull as exc:
+            raise RequestError(503, "overloaded", str(exc), RETRY_AFTER) from None
+        except TimeoutError:  # DeadlinePassed too
+            _left_s(deadline, math.inf)
             raise RequestError(503, "overloaded", "no result within request_timeout_s") from None
     if isinstance(result, Refused):
         raise RequestError(400, "bad_image", result.detail)
@@ -288,6 +366,7 @@ def create_app(settings: EdgeSettings, navigator: EdgeNavigator | None = None) -
     app[SETTINGS] = settings
     app[METRICS] = EdgeMetrics()
     app[STATE] = ServiceState()
+    app[TRUSTED] = weakref.WeakSet()
 
     @contextlib.asynccontextmanager
     async def models(app: web.Application) -> AsyncIterator[None]:
@@ -299,7 +378,8 @@ def create_app(settings: EdgeSettings, navigator: EdgeNavigator | None = None) -
                 asyncio.to_thread(load_navigator, settings), timeout=settings.load_timeout_s
             )
         batcher = MicroBatcher(nav.run_batch, settings.max_batch, settings.batch_wait_ms / 1e3,
-                               on_batch=app[METRICS].observe_batch)  # fmt: skip
+                               on_batch=app[METRICS].observe_batch,
+                               max_queue=settings.max_queue)  # fmt: skip
         await batcher.start()
         state.navigator, state.batcher = nav, batcher
         state.depth_description = nav.depth.description if nav.depth is not None else None
