@@ -29,9 +29,10 @@ from aiohttp import web
 
 log = logging.getLogger(__name__)
 
-# File descriptors kept for everything but client sockets: model files, ONNX / CUDA
-# handles, the journal, the thread pool, the listening socket itself.
-FD_RESERVE = 256
+# File descriptors kept for everything but client sockets (model files, ONNX / CUDA
+# handles, the journal, the thread pool, the listening socket): an eighth of the limit,
+# at least this many. The edge with its models open holds about 20 (docs/edge.md).
+FD_RESERVE_MIN = 32
 _BUSY_BODY = b'{"error":"overloaded","detail":"connection limit reached; retry"}'
 _BUSY_REPLY = (
     b"HTTP/1.1 503 Service Unavailable\r\nRetry-After: 1\r\nContent-Type: application/json"
@@ -40,11 +41,14 @@ _BUSY_REPLY = (
 
 
 def connection_limit(max_connections: int, nofile: int | None = None) -> int:
-    """``max_connections``, lowered to leave :data:`FD_RESERVE` descriptors free under
-    ``nofile`` (default: this process's soft ``RLIMIT_NOFILE``)."""
+    """``max_connections``, lowered to leave an eighth of ``nofile`` (at least
+    :data:`FD_RESERVE_MIN`) free; ``nofile`` defaults to this process's soft
+    ``RLIMIT_NOFILE``. Raises ValueError when that leaves no room for clients."""
     if nofile is None:
         nofile = resource.getrlimit(resource.RLIMIT_NOFILE)[0]
-    room = nofile - FD_RESERVE if nofile != resource.RLIM_INFINITY else max_connections
+    if nofile == resource.RLIM_INFINITY:
+        return max_connections
+    room = nofile - max(FD_RESERVE_MIN, nofile // 8)
     if room < 8:
         raise ValueError(f"the fd limit {nofile} leaves no room for clients; raise LimitNOFILE")
     return min(max_connections, room)
