@@ -89,6 +89,25 @@ async def test_slow_edge_times_out_at_the_deadline(aiohttp_server):
         await client.close()
 
 
+async def test_the_request_carries_what_is_left_of_the_deadline(aiohttp_server):
+    seen = []
+
+    async def edge(request):
+        seen.append(request.headers.getall("Codrone-Deadline-Ms"))
+        return web.json_response({"s": 0.0, "p": 0.5})
+
+    app = web.Application()
+    app.router.add_post("/v1/navigate", edge)
+    server = await aiohttp_server(app)
+    client = await started(EdgeClient(str(server.make_url("/"))))
+    try:
+        await client.navigate(frame(), GRAY, deadline_s=0.25)
+        # One value, in ms, no more than the deadline: the edge drops the request past it.
+        assert len(seen) == 1 and len(seen[0]) == 1 and 0 < int(seen[0][0]) <= 250
+    finally:
+        await client.close()
+
+
 @pytest.mark.parametrize(
     ("payload", "status", "reason"),
     [({"s": 3.0, "p": 0.1}, 200, "bad_reply"), ({"p": 0.1}, 200, "bad_reply"),
