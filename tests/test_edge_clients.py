@@ -9,7 +9,6 @@ import contextlib
 import logging
 import os
 import socket
-import subprocess
 import sys
 import textwrap
 import time
@@ -114,13 +113,16 @@ HALF_OPEN_EDGE = textwrap.dedent("""
 """)
 
 
-async def test_half_open_connections_past_the_fd_limit_do_not_lock_a_drone_out():
+async def test_half_open_connections_past_the_fd_limit_do_not_lock_a_drone_out(tmp_path):
     # The edge in a process of its own with 128 file descriptors; 200 strangers each send
     # half a request head and hold on. A drone must still be answered.
     port = free_port()
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([sys.executable, "-c", HALF_OPEN_EDGE, str(port)], env=env,
-                            cwd=REPO, stderr=subprocess.PIPE)  # fmt: skip
+    stderr = tmp_path / "edge.stderr"
+    with stderr.open("wb") as err:
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-c", HALF_OPEN_EDGE, str(port), env=env, cwd=REPO, stderr=err
+        )
     url, strangers = f"http://127.0.0.1:{port}", []
     try:
         async with aiohttp.ClientSession() as session:
@@ -129,7 +131,7 @@ async def test_half_open_connections_past_the_fd_limit_do_not_lock_a_drone_out()
                     async with session.get(f"{url}/readyz") as r:
                         if r.status == 200:
                             break
-                assert proc.poll() is None, proc.stderr.read().decode()[-2000:]  # type: ignore[union-attr]
+                assert proc.returncode is None, stderr.read_text()[-2000:]
                 await asyncio.sleep(0.02)
             for _ in range(200):
                 with contextlib.suppress(OSError):
@@ -147,7 +149,7 @@ async def test_half_open_connections_past_the_fd_limit_do_not_lock_a_drone_out()
         for w in strangers:
             w.close()
         proc.terminate()
-        proc.wait(10.0)
+        await asyncio.wait_for(proc.wait(), 10.0)
 
 
 def test_the_connection_limit_stays_below_the_fd_limit():
@@ -163,22 +165,38 @@ def test_the_connection_limit_stays_below_the_fd_limit():
 
 
 async def test_at_the_cap_a_stranger_is_pushed_out_a_drone_is_not():
-    async with running_edge(navigator(), max_connections=8, header_timeout_s=30.0) as url:
-        async with aiohttp.ClientSession(connector=aiohttp.TCPConnector(limit=1)) as drone:
-            assert (await navigate(drone, url))[0] == 200  # its connection is now trusted
-            await asyncio.sleep(0.1)  # running_edge's readiness probe has hung up
-            host, port = url.removeprefix("http://").split(":")
-            strangers = []
-            for _ in range(12):  # more than the cap: each newcomer pushes the oldest out
-                reader, w = await asyncio.open_connection(host, int(port))
-                w.write(b"GET /healthz HTTP/1.1\r\nHost: edge\r\n")
-                strangers.append((reader, w))
-            await asyncio.sleep(0.2)
-            closed = sum(r.at_eof() or r.exception() is not None for r, _ in strangers)
-            assert closed >= 12 - 7  # at most the cap less the drone's are left
-            assert (await navigate(drone, url))[0] == 200  # same connection, kept
-            for _, w in strangers:
-                w.close()
+    async with (
+        running_edge(navigator(), max_connections=8, header_timeout_s=30.0) as url,
+        aiohttp.ClientSession(connector=aiohttp.TCPConnector(limit=1)) as drone,
+    ):
+        assert (await navigate(drone, url))[0] == 200  # its connection is now trusted
+        await asyncio.sleep(0.1)  # running_edge's readiness probe has hung up
+        host, port = url.removeprefix("http://").split(":")
+        strangers = []
+        for _ in range(12):  # more than the cap: each newcomer pushes the oldest out
+            reader, w = await asyncio.open_connection(host, int(port))
+            w.write(b"GET /healthz HTTP/1.1\r\nHost: edge\r\n")
+            strangers.append((reader, w))
+        await asyncio.sleep(0.2)
+        closed = sum(r.at_eof() or r.exception() is not None for r, _ in strangers)
+        assert closed >= 12 - 7  # at most the cap less the drone's are left
+        assert (await navigate(drone, url))[0] == 200  # same connection, kept
+        for _, w in strangers:
+            w.close()
+
+
+async def test_when_every_slot_is_a_drones_a_newcomer_gets_503_and_the_drones_stay():
+    async with running_edge(navigator(), max_connections=2) as url:
+        await asyncio.sleep(0.1)  # running_edge's readiness probe has hung up
+        one = aiohttp.ClientSession(connector=aiohttp.TCPConnector(limit=1))
+        two = aiohttp.ClientSession(connector=aiohttp.TCPConnector(limit=1))
+        async with one, two:
+            assert (await navigate(one, url))[0] == 200
+            assert (await navigate(two, url))[0] == 200
+            got = await raw_exchange(url, b"GET /healthz HTTP/1.1\r\nHost: edge\r\n\r\n")
+            assert got.startswith(b"HTTP/1.1 503") and b"Retry-After: 1" in got, got
+            assert b'"error":"overloaded"' in got
+            assert (await navigate(one, url))[0] == (await navigate(two, url))[0] == 200
 
 
 async def test_a_half_sent_request_head_is_cut_after_the_header_timeout():
@@ -204,46 +222,49 @@ async def test_a_body_that_stalls_gets_408():
 
 async def test_abandoned_requests_are_not_computed():
     nav = CountingNavigator(delay_s=0.3)
-    async with running_edge(nav.nav, max_batch=4, batch_wait_ms=5.0) as url:
-        async with aiohttp.ClientSession() as session:
-            tries = [navigate(session, url, timeout_s=0.1) for _ in range(16)]
-            results = await asyncio.gather(*tries, return_exceptions=True)
-            assert all(isinstance(r, TimeoutError) for r in results), results
-            await asyncio.sleep(1.5)  # what is still queued would have run by now
-            assert nav.ran <= 4  # the first batch was already in the model
-            ran = nav.ran
-            status, body, _ = await navigate(session, url)
-            assert status == 200 and body["batch_size"] == 1
-            assert nav.ran == ran + 1
+    async with (
+        running_edge(nav.nav, max_batch=4, batch_wait_ms=5.0) as url,
+        aiohttp.ClientSession() as session,
+    ):
+        tries = [navigate(session, url, timeout_s=0.1) for _ in range(16)]
+        results = await asyncio.gather(*tries, return_exceptions=True)
+        assert all(isinstance(r, TimeoutError) for r in results), results
+        await asyncio.sleep(1.5)  # what is still queued would have run by now
+        assert nav.ran <= 4  # the first batch was already in the model
+        ran = nav.ran
+        status, body, _ = await navigate(session, url)
+        assert status == 200 and body["batch_size"] == 1
+        assert nav.ran == ran + 1
 
 
 async def test_a_request_past_the_companions_deadline_is_dropped_unrun():
     nav = CountingNavigator(delay_s=0.4)
-    async with running_edge(nav.nav, max_batch=1) as url:
-        async with aiohttp.ClientSession() as session:
-            busy = asyncio.create_task(navigate(session, url))  # holds the model 0.4 s
-            await asyncio.sleep(0.1)
-            status, body, _ = await navigate(session, url, {"Codrone-Deadline-Ms": "100"})
-            assert (status, body["error"]) == (503, "deadline_passed")
-            assert (await busy)[0] == 200
-            await asyncio.sleep(0.5)
-            assert nav.ran == 1  # the late one never reached the model
-            status, body, _ = await navigate(session, url, {"Codrone-Deadline-Ms": "nan"})
-            assert (status, body["error"]) == (400, "bad_header")
-            assert (await navigate(session, url, {"Codrone-Deadline-Ms": "2000"}))[0] == 200
+    async with running_edge(nav.nav, max_batch=1) as url, aiohttp.ClientSession() as session:
+        busy = asyncio.create_task(navigate(session, url))  # holds the model 0.4 s
+        await asyncio.sleep(0.1)
+        status, body, _ = await navigate(session, url, {"Codrone-Deadline-Ms": "100"})
+        assert (status, body["error"]) == (503, "deadline_passed")
+        assert (await busy)[0] == 200
+        await asyncio.sleep(0.5)
+        assert nav.ran == 1  # the late one never reached the model
+        status, body, _ = await navigate(session, url, {"Codrone-Deadline-Ms": "nan"})
+        assert (status, body["error"]) == (400, "bad_header")
+        assert (await navigate(session, url, {"Codrone-Deadline-Ms": "2000"}))[0] == 200
 
 
 async def test_a_full_queue_answers_503_with_retry_after_at_once():
     nav = CountingNavigator(delay_s=0.5)
-    async with running_edge(nav.nav, max_batch=1, max_queue=2) as url:
-        async with aiohttp.ClientSession() as session:
-            first = [asyncio.create_task(navigate(session, url)) for _ in range(2)]
-            await asyncio.sleep(0.1)
-            t0 = asyncio.get_running_loop().time()
-            status, body, headers = await navigate(session, url)
-            assert (status, body["error"], headers.get("Retry-After")) == (503, "overloaded", "1")
-            assert asyncio.get_running_loop().time() - t0 < 0.4  # not after the queue's wait
-            assert [(await f)[0] for f in first] == [200, 200]
+    async with (
+        running_edge(nav.nav, max_batch=1, max_queue=2) as url,
+        aiohttp.ClientSession() as session,
+    ):
+        first = [asyncio.create_task(navigate(session, url)) for _ in range(2)]
+        await asyncio.sleep(0.1)
+        t0 = asyncio.get_running_loop().time()
+        status, body, headers = await navigate(session, url)
+        assert (status, body["error"], headers.get("Retry-After")) == (503, "overloaded", "1")
+        assert asyncio.get_running_loop().time() - t0 < 0.4  # not after the queue's wait
+        assert [(await f)[0] for f in first] == [200, 200]
 
 
 # Bad clients: a non-UTF-8 token, a dropped upload
