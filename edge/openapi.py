@@ -40,6 +40,11 @@ def openapi_document(version: str = "1") -> dict[str, Any]:
     navigate = {
         "summary": "NavNet (s, p) for one frame, with depth → DEGAGE → CAA when asked",
         "operationId": "navigate",
+        # The deadline header is described, not declared: a fuzzer's tiny deadlines would
+        # earn the 503s they ask for.
+        "description": "The companion may send Codrone-Deadline-Ms, the milliseconds it "
+                       "still waits (0 to 60000): past it the request is dropped unrun "
+                       "(503 deadline_passed).",
         "security": [{"bearer": []}],
         "parameters": [
             {"name": "drone", "in": "query", "required": True, "description": "drone id",
@@ -59,12 +64,14 @@ def openapi_document(version: str = "1") -> dict[str, Any]:
         },
         "responses": {
             "200": _json("the decision", {"$ref": "#/components/schemas/NavReply"}),
-            "400": _error("bad_image, bad_field, unknown_field or repeated_field"),
+            "400": _error("bad_image, bad_field, bad_header, unknown_field or repeated_field"),
             "401": _error("missing or wrong bearer token"),
+            "408": _error("body_timeout: the body did not arrive within body_timeout_s"),
             "413": _error("body over max_body_bytes"),
             "415": _error("not image/jpeg"),
             "422": _error("depth asked of a gray frame, or of an edge without a depth model"),
-            "503": _error("not ready (models loading, micro-batcher dead) or overloaded"),
+            "503": _error("not_ready (models loading, micro-batcher dead), overloaded (a full "
+                          "queue: with Retry-After) or deadline_passed"),
         },
     }  # fmt: skip
     ready = {

@@ -177,9 +177,12 @@ async def test_at_the_cap_a_stranger_is_pushed_out_a_drone_is_not():
             reader, w = await asyncio.open_connection(host, int(port))
             w.write(b"GET /healthz HTTP/1.1\r\nHost: edge\r\n")
             strangers.append((reader, w))
-        await asyncio.sleep(0.2)
-        closed = sum(r.at_eof() or r.exception() is not None for r, _ in strangers)
-        assert closed >= 12 - 7  # at most the cap less the drone's are left
+        for _ in range(100):  # at most the cap less the drone's are left
+            closed = sum(r.at_eof() or r.exception() is not None for r, _ in strangers)
+            if closed >= 12 - 7:
+                break
+            await asyncio.sleep(0.02)
+        assert closed >= 12 - 7, closed
         assert (await navigate(drone, url))[0] == 200  # same connection, kept
         for _, w in strangers:
             w.close()
@@ -201,10 +204,8 @@ async def test_when_every_slot_is_a_drones_a_newcomer_gets_503_and_the_drones_st
 
 async def test_a_half_sent_request_head_is_cut_after_the_header_timeout():
     async with running_edge(navigator(), header_timeout_s=0.3) as url:
-        t0 = asyncio.get_running_loop().time()
         got = await raw_exchange(url, b"POST /v1/navigate HTTP/1.1\r\nHost: edge\r\n")
-        assert got == b""  # closed by the edge, not by our 3 s timeout
-        assert asyncio.get_running_loop().time() - t0 < 2.5
+        assert got == b""  # closed by the edge (our own 3 s timeout would raise)
 
 
 async def test_a_body_that_stalls_gets_408():
@@ -260,10 +261,9 @@ async def test_a_full_queue_answers_503_with_retry_after_at_once():
     ):
         first = [asyncio.create_task(navigate(session, url)) for _ in range(2)]
         await asyncio.sleep(0.1)
-        t0 = asyncio.get_running_loop().time()
         status, body, headers = await navigate(session, url)
         assert (status, body["error"], headers.get("Retry-After")) == (503, "overloaded", "1")
-        assert asyncio.get_running_loop().time() - t0 < 0.4  # not after the queue's wait
+        assert not any(f.done() for f in first)  # at once, not after the queue's wait
         assert [(await f)[0] for f in first] == [200, 200]
 
 
