@@ -33,6 +33,7 @@ import functools
 import hmac
 import json
 import logging
+import math
 import time
 import weakref
 from collections.abc import AsyncIterator
