@@ -72,9 +72,12 @@ def run_spot_check(cfg: PaperConfig, caps: Capabilities, store: ResultStore, out
         for spec in specs:
             sim = by_key[flight_key(spec, code_version())]["result"]
             demo_out = out / "spot_check" / f"{spec.world}-{spec.seed}"
+            # The twin flies onboard only: the demo's default edge (depth over a shaped
+            # link, ~4 Hz) and VLM stand-in would make this another method.
             args = argparse.Namespace(seed=spec.seed, difficulty=spec.world,
                                       duration=spec.time_limit_s, speed=1.0,
                                       v_max=spec.speed_m_s, policy=spec.policy,
+                                      no_edge=True, no_vlm=True,
                                       out=str(demo_out))  # fmt: skip
             try:
                 rt = run_demo(args)
