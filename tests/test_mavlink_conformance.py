@@ -24,7 +24,7 @@ from sitl_bridge.bridge import BridgeConfig, run_bridge  # noqa: E402
 from sitl_bridge.px4 import FlightMode, MavResult  # noqa: E402
 
 pytestmark = pytest.mark.timeout(60)
-SPEED = 4.0
+SPEED = 4.0  # for tests that do not assert on timing; timing tests run the bridge at 1x
 NAN = math.nan
 
 
@@ -55,6 +55,20 @@ class Client:
             0, 1, 1, 8, 0x05C7, NAN, NAN, NAN, fwd, 0.0, 0.0, NAN, NAN, NAN, NAN, 0.0
         )
 
+    def stream_setpoints(self, sim_s: float, period_s: float = 0.05) -> None:
+        """Zero-velocity setpoints every ``period_s`` of the bridge's simulated time (its
+        ATTITUDE stamps) for ``sim_s``, reading all the while as MAVSDK does: a socket
+        left unread fills (256 datagrams here, half a second of telemetry at 4x) and the
+        kernel then drops what comes next, the COMMAND_ACK included."""
+        now = self.sim_now_s()
+        end, next_send = now + sim_s, now
+        while now < end:
+            if now >= next_send:
+                self.velocity_body()
+                next_send += period_s
+            now = self.recv("ATTITUDE").time_boot_ms / 1000.0  # drains the rest on the way
+        self.velocity_body()
+
     def sim_now_s(self) -> float:
         """Simulated time now: drop the queued backlog, then read the next ATTITUDE."""
         while self.conn.recv_match(blocking=False) is not None:
@@ -73,12 +87,12 @@ class Client:
 class Running:
     """A bridge in a thread and the client talking to it."""
 
-    def __init__(self) -> None:
+    def __init__(self, speed: float = SPEED) -> None:
         self.client = Client()
         self.stop = threading.Event()
         self.result: dict = {}
         config = BridgeConfig(
-            world="straight", speed=SPEED, mavlink_port=self.client.port, camera_port=0,
+            world="straight", speed=speed, mavlink_port=self.client.port, camera_port=0,
             grace_s=0.1,
         )  # fmt: skip
         self.thread = threading.Thread(
@@ -94,8 +108,8 @@ class Running:
 
 
 @pytest.fixture
-def running() -> Iterator[Running]:
-    run = Running()
+def running(request: pytest.FixtureRequest) -> Iterator[Running]:
+    run = Running(getattr(request, "param", SPEED))
     run.client.recv("HEARTBEAT", timeout=20.0)  # also teaches the client the bridge's port
     yield run
     run.finish()
@@ -143,23 +157,17 @@ def test_offboard_refused_without_setpoints(bridge) -> None:
     assert FlightMode.from_custom_mode(hb.custom_mode) is FlightMode.HOLD
 
 
+# At 1x: the 20 Hz stream must hold up in wall time too (at 4x a 250 ms stall of this
+# process is the 1 s of silence that triggers the failsafe).
+@pytest.mark.parametrize("running", [1.0], indirect=True)
 def test_hold_about_one_second_after_setpoints_stop(bridge) -> None:
-    client, _ = bridge
+    client, run = bridge
     assert client.command(511, mavlink.MAVLINK_MSG_ID_HEARTBEAT, 20_000) == MavResult.ACCEPTED
     client.wait_ready()
     assert client.command(400, 1.0) == MavResult.ACCEPTED
-    period = 0.05 / SPEED  # 20 Hz of sim time
-    end = time.monotonic() + 1.5 / SPEED
-    while time.monotonic() < end:
-        client.velocity_body()
-        time.sleep(period)
-    client.velocity_body()
+    client.stream_setpoints(1.5)
     assert client.command(176, 129, 6) == MavResult.ACCEPTED
-    end = time.monotonic() + 1.0 / SPEED
-    while time.monotonic() < end:
-        client.velocity_body()
-        time.sleep(period)
-    client.velocity_body()
+    client.stream_setpoints(1.0)
     t_stop = client.sim_now_s()
     hold = client.recv(
         "HEARTBEAT",
@@ -170,6 +178,7 @@ def test_hold_about_one_second_after_setpoints_stop(bridge) -> None:
     assert hold is not None
     # ATTITUDE comes at 50 Hz: sim time is read to within ~2 ticks either side.
     assert 0.85 <= t_hold - t_stop <= 1.25
+    assert run.finish()["offboard_loss_events"] == 1  # that Hold, no earlier one
 
 
 def test_garbage_and_foreign_targets_are_survived_and_counted(bridge) -> None:

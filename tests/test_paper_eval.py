@@ -322,7 +322,16 @@ def test_a_real_time_flight_agrees_with_its_simulated_time_twin(tmp_path):
     assert len(result["rows"]) == 1 and len(store.records()) == 1
     row = result["rows"][0]
     assert row["real-time distance m"] is not None, row
-    assert result["agreed"] == 1, row
+    summary = json.loads((tmp_path / "spot_check" / "medium-4000" / "summary.json").read_text())
+    # The twin is NavNet onboard: no edge link, no VLM stand-in in the real-time flight.
+    assert set(summary["exit_codes"]) == {"companion", "bridge"}, summary["exit_codes"]
+    # Both flights are 20 s of the bridge's simulated time from the first OFFBOARD.
+    assert summary["bridge"]["flight_duration_s"] == pytest.approx(20.0, abs=0.02)
+    # Where a shortfall would come from: decision rate, latency, frames, the bridge's lag.
+    keys = ("decisions", "decision_latency_ms", "setpoint_gap_max_s", "offboard_loss_events")
+    why = {k: summary.get(k) for k in keys}
+    why |= {k: summary["bridge"][k] for k in ("frames_dropped", "behind_events")}
+    assert result["agreed"] == 1, (row, why)
     assert json.loads((tmp_path / "spot_check.json").read_text()) == result
 
 

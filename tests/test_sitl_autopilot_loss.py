@@ -37,6 +37,11 @@ async def fly_by_start_command(app) -> None:
     await wait_for(lambda: north_m(app) >= 2.0, 20.0, "cruising")
 
 
+def entered_s(app, state: State) -> float:
+    """The companion's own stamp (its monotonic clock) of its last entry into ``state``."""
+    return next(t.t_s for t in reversed(app.authority.transitions) if t.after is state)
+
+
 def lines_between(caplog, t0: float, t1: float) -> list[str]:
     return [r.getMessage() for r in caplog.records if t0 <= r.created <= t1]
 
@@ -52,9 +57,10 @@ async def test_bridge_gone_mid_flight_then_a_new_one_on_the_ground(tmp_path, cap
             await fly_by_start_command(app)
             bridge.kill()  # the autopilot vanishes (a reboot, a loose cable)
             gone_at, gone_wall = time.monotonic(), time.time()
-            await wait_for(lambda: app.authority.state is State.LINK_LOST, 3.0, "loss")
-            detected = time.monotonic()
-            assert detected - gone_at <= 3.0
+            # The wait is longer than the bound: the bound is checked on the companion's
+            # stamp of the transition, not on when this test's 50 ms poll saw it.
+            await wait_for(lambda: app.authority.state is State.LINK_LOST, 10.0, "loss")
+            assert entered_s(app, State.LINK_LOST) - gone_at <= 3.0
             sends_at_loss = len(sent.sent)
             await asyncio.sleep(8.0)
             quiet_end = time.time()
@@ -101,8 +107,8 @@ async def test_link_cut_for_10_s_mid_flight_the_autopilot_holds_and_keeps_it(tmp
                 commands_before = len(app.driver.commands_sent)
                 proxy.blackout(10.0)
                 cut_at = time.monotonic()
-                await wait_for(lambda: app.authority.state is State.LINK_LOST, 3.0, "loss")
-                assert time.monotonic() - cut_at <= 3.0
+                await wait_for(lambda: app.authority.state is State.LINK_LOST, 10.0, "loss")
+                assert entered_s(app, State.LINK_LOST) - cut_at <= 3.0
                 # The link returns after 10 s; the companion checks the autopilot again.
                 await wait_for(
                     lambda: app.authority.state is State.HANDED_OVER, 40.0, "back, in the air"
