@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.codrone-installed
 DEMO_ARGS ?=
 
-.PHONY: demo test lint bench install clean check-extras px4-examples
+.PHONY: demo test test-stress lint bench install clean check-extras px4-examples
 
 install: $(STAMP)
 
@@ -29,6 +29,13 @@ lint: $(STAMP)
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q -p no:cacheprovider
+
+# Flake hunt: the slow and real-time tests STRESS_ROUNDS times beside a seeded CPU hog on
+# one core, then a table of failures per test. STRESS_ARGS: other pytest arguments.
+STRESS_ROUNDS ?= 5
+STRESS_ARGS ?=
+test-stress: $(STAMP)
+	$(BIN)/python tools/stress_tests.py --rounds $(STRESS_ROUNDS) $(if $(STRESS_ARGS),-- $(STRESS_ARGS))
 
 # A fresh venv per machine with only its extra (the drone's companion, the edge).
 check-extras:

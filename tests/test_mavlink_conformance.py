@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 from sitl_bridge.bridge import BridgeConfig, run_bridge  # noqa: E402
 from sitl_bridge.px4 import FlightMode, MavResult  # noqa: E402
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.realtime, pytest.mark.timeout(60)]
 SPEED = 4.0  # for tests that do not assert on timing; timing tests run the bridge at 1x
 NAN = math.nan
 
