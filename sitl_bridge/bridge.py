@@ -5,10 +5,16 @@ physics tick it drains MAVLink input, advances the commander, steps the world, r
 collisions, sends due telemetry and publishes the new camera frame. Deadlines are
 computed from the start (tick k is due at ``k * dt / speed``), so sleeping never
 accumulates drift; when the host falls behind it catches up a bounded number of ticks and
-then re-bases the clock instead of spiralling. After the episode ends it keeps serving
-MAVLink so the companion can land and disarm: for ``grace_s`` of wall time, or until a
-stop signal arrives. The result is written as soon as the episode ends (so a supervisor
-such as ``codrone demo`` can react while the bridge still serves) and again at exit.
+then re-bases the clock instead of spiralling.
+
+The *episode* (what the evaluations score) ends on a collision, on leaving the road, or
+on the flight time limit; the bridge records how, and by default goes on being an
+autopilot until it is stopped, as PX4 SITL does: a client's script never loses its
+vehicle because it flew off the test road. ``end_on`` names the episode ends that also
+end the bridge (the demo and the tests ask for them); after one of those, or after a
+stop signal, MAVLink is served ``grace_s`` more wall seconds so the companion can land
+and disarm. The result is written as soon as the episode ends (so a supervisor such as
+``codrone demo`` can react while the bridge still serves) and again at exit.
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ from sitl_bridge.camera import CameraConfig
 from sitl_bridge.camera_feed import FrameFeedServer
 from sitl_bridge.mavlink_endpoint import EndpointConfig, MavlinkEndpoint
 from sitl_bridge.mavlink_signing import SigningConfig, load_key
-from sitl_bridge.sim import SimConfig, SimCore
+from sitl_bridge.sim import END_COLLISION, END_DEVIATION, END_TIME_LIMIT, SimConfig, SimCore
 from sitl_bridge.world import (
     WORLD_DIFFICULTIES,
     WorldSpec,
@@ -44,6 +50,9 @@ logger = logging.getLogger(__name__)
 
 _MAX_CATCHUP_TICKS = 20  # ticks run back to back before the clock is re-based
 _TRAJECTORY_PERIOD_S = 0.5  # sim s between trajectory samples in the result
+# ``--end-on`` names -> the episode end reasons they stand for.
+END_ON_NAMES = {"collision": END_COLLISION, "deviation": END_DEVIATION,
+                "time-limit": END_TIME_LIMIT}  # fmt: skip
 
 
 @dataclass
@@ -72,12 +81,31 @@ class BridgeConfig:
     home_alt_m: float = 488.0
     signing_key_path: str | None = None  # MAVLink 2 signing key file; None: signing off
     accept_unsigned: bool = False  # with a key: still act on unsigned messages
+    # Episode end reasons that end the bridge too; empty: serve until stopped.
+    end_on: frozenset[str] = frozenset()
 
     def __post_init__(self) -> None:
         if not self.speed > 0.0:
             raise ValueError(f"speed must be positive, got {self.speed}")
         if self.time_limit_s is not None and not self.time_limit_s > 0.0:
             raise ValueError(f"time_limit_s must be positive or None, got {self.time_limit_s}")
+        self.end_on = frozenset(self.end_on)
+        unknown = self.end_on - set(END_ON_NAMES.values())
+        if unknown:
+            raise ValueError(f"end_on: unknown episode ends {sorted(unknown)}")
+        if END_TIME_LIMIT in self.end_on and self.time_limit_s is None:
+            raise ValueError("ending on the time limit needs a time limit (--time-limit)")
+
+
+def parse_end_on(text: str) -> frozenset[str]:
+    """``"collision,deviation,time-limit"`` -> the end reasons; ValueError on a bad name."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in END_ON_NAMES]
+    if bad or not names:
+        raise ValueError(
+            f"--end-on takes a comma-separated list of {', '.join(END_ON_NAMES)}; got {text!r}"
+        )
+    return frozenset(END_ON_NAMES[n] for n in names)
 
 
 def load_world(config: BridgeConfig) -> WorldSpec:
@@ -105,20 +133,22 @@ class _Episode:
 
     def __init__(self) -> None:
         self.collisions = 0
+        self.collisions_after_end = 0  # onsets while the autopilot served on
         self.max_lateral_m = 0.0
         self.end_t_s: float | None = None
         self.trajectory: list[tuple[float, float, float]] = []  # (t, north, east), sim s / m
         self._was_colliding = False
 
     def observe(self, truth: Any) -> None:
+        onset = truth.collision and not self._was_colliding
+        self._was_colliding = truth.collision
         if self.end_t_s is not None:
+            self.collisions_after_end += int(onset)
             return
+        self.collisions += int(onset)
         if not self.trajectory or truth.t_s - self.trajectory[-1][0] >= _TRAJECTORY_PERIOD_S:
             north, east, _ = truth.position_ned
             self.trajectory.append((round(truth.t_s, 2), round(north, 2), round(east, 2)))
-        if truth.collision and not self._was_colliding:
-            self.collisions += 1
-        self._was_colliding = truth.collision
         self.max_lateral_m = max(self.max_lateral_m, abs(truth.lateral_offset_m))
 
 
@@ -127,10 +157,11 @@ def run_bridge(
     stop_event: threading.Event | None = None,
     on_ready: Callable[[dict[str, int]], None] | None = None,
 ) -> dict[str, Any]:
-    """Run one episode in real time (× ``config.speed``); returns the result dict.
+    """Serve one episode in real time (× ``config.speed``); returns the result dict.
 
-    Ends on collision, deviation, the flight time limit, SIGINT/SIGTERM (when run in the
-    main thread) or ``stop_event``. ``on_ready`` gets the bound ports once serving.
+    Serves until SIGINT/SIGTERM (when run in the main thread) or ``stop_event``, then
+    ``grace_s``; an episode end named in ``config.end_on`` (collision, deviation, the
+    flight time limit) also ends it after ``grace_s``. ``on_ready`` gets the bound ports.
     """
     stop = stop_event or threading.Event()
     hard_stop = threading.Event()  # a second signal: skip the grace
@@ -205,14 +236,14 @@ def _loop(
     ticks = 0
     behind = 0
     grace_until: float | None = None
-    stopped_before_end = False
+    ended_by_stop = False  # the grace began with a stop signal, not with an --end-on end
     next_status = wall0 + config.status_period_s
     while True:
         now = time.monotonic()
         if grace_until is not None and (
             now >= grace_until
             or hard_stop.is_set()
-            or (stop.is_set() and not stopped_before_end)  # a stop after the end ends it
+            or (stop.is_set() and not ended_by_stop)  # a stop after an --end-on end ends it
         ):
             return episode, behind
         due = int((now - wall0) / wall_per_tick)
@@ -225,13 +256,22 @@ def _loop(
         while ticks < due:
             _tick(config, sim, emulator, endpoint, feed, episode)
             ticks += 1
-        if grace_until is None and (sim.done or stop.is_set()):
+        if episode.end_t_s is None and (sim.done or stop.is_set()):
             sim.end_episode("stopped")  # no-op when the sim already ended it
             episode.end_t_s = sim.t_s
-            logger.info("episode ended: %s at t=%.2f s", sim.end_reason, sim.t_s)
-            stopped_before_end = stop.is_set()
-            grace_until = time.monotonic() + config.grace_s
+            ends_bridge = sim.end_reason in config.end_on or stop.is_set()
+            logger.info(
+                "episode ended: %s at t=%.2f s; %s", sim.end_reason, sim.t_s,
+                "serving MAVLink for the grace" if ends_bridge
+                else "the autopilot goes on until stopped",
+            )  # fmt: skip
             on_end(episode, behind)
+            if ends_bridge:
+                ended_by_stop = stop.is_set()
+                grace_until = time.monotonic() + config.grace_s
+        elif grace_until is None and stop.is_set():  # stopped after an episode end it outlived
+            ended_by_stop = True
+            grace_until = time.monotonic() + config.grace_s
         if now >= next_status:
             next_status += config.status_period_s
             _log_status(sim, emulator, endpoint)
@@ -302,6 +342,8 @@ def _result(
         "end_reason": sim.end_reason,
         "flight_duration_s": max(0.0, end_t - first) if first is not None else 0.0,
         "sim_time_s": end_t,
+        "served_until_s": sim.t_s,  # sim time the autopilot was still running (at exit)
+        "end_on": sorted(config.end_on),
         "distance_m": truth.distance_m,
         "max_lateral_offset_m": episode.max_lateral_m,
         "setpoint_rate_hz": sp.rate_hz,
@@ -312,6 +354,7 @@ def _result(
         "offboard_loss_events": emulator.offboard_loss_events,
         "geofence_breaches": emulator.geofence_breaches,
         "collisions": episode.collisions,
+        "collisions_after_end": episode.collisions_after_end,
         # The kind of the first obstacle the airframe touched (None: none, or the cliff).
         "hit_obstacle_kind": (
             world.obstacles[sim.hit_obstacle].kind if sim.hit_obstacle is not None else None
@@ -360,13 +403,23 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--speed", type=float, default=1.0, help="sim seconds per wall second")
     parser.add_argument(
-        "--time-limit", type=float, default=None, help="flight time limit, sim s from OFFBOARD"
+        "--time-limit", type=float, default=None,
+        help="flight time limit, sim s from the first OFFBOARD: ends the episode (recorded); "
+        "ends the bridge only with --end-on time-limit",
     )
     parser.add_argument("--mavlink-host", default="127.0.0.1", help="companion address")
     parser.add_argument("--mavlink-port", type=int, default=14540, help="companion UDP port")
     parser.add_argument("--camera-host", default="127.0.0.1", help="camera feed bind address")
     parser.add_argument("--camera-port", type=int, default=5600, help="camera feed TCP port")
-    parser.add_argument("--grace", type=float, default=3.0, help="wall s served after the end")
+    parser.add_argument(
+        "--end-on", type=_end_on_arg, default=frozenset(), metavar="ENDS",
+        help="end the bridge when the episode ends this way: a comma-separated list of "
+        "collision, deviation, time-limit (default: record the end, keep serving)",
+    )
+    parser.add_argument(
+        "--grace", type=float, default=3.0,
+        help="wall s served after a stop signal or an --end-on end",
+    )  # fmt: skip
     parser.add_argument("--result", default=None, help="write the result JSON here")
     parser.add_argument(
         "--signing-key",
@@ -379,6 +432,13 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="with --signing-key: still act on unsigned messages (PX4 MAV_SIGN_CFG=0)",
     )
+
+
+def _end_on_arg(text: str) -> frozenset[str]:
+    try:
+        return parse_end_on(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def run_sitl_cli(args: argparse.Namespace) -> int:
@@ -398,6 +458,7 @@ def run_sitl_cli(args: argparse.Namespace) -> int:
             result_path=args.result,
             signing_key_path=args.signing_key,
             accept_unsigned=args.accept_unsigned,
+            end_on=args.end_on,
         )
         load_world(config)  # fail here, with a clear message, not half-way through start-up
         if config.signing_key_path is not None:
@@ -410,6 +471,7 @@ def run_sitl_cli(args: argparse.Namespace) -> int:
         f"sitl: {result['end_reason']} after {result['flight_duration_s']:.1f} s of flight, "
         f"{result['distance_m']:.1f} m, setpoints {result['setpoint_rate_hz']:.1f} Hz "
         f"(p99 gap {result['setpoint_gap_p99_s']:.3f} s), "
-        f"{result['offboard_loss_events']} offboard losses"
+        f"{result['offboard_loss_events']} offboard losses; "
+        f"served until t={result['served_until_s']:.1f} s"
     )
     return 0

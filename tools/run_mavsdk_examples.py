@@ -8,13 +8,15 @@ checkout (``git clone https://github.com/mavlink/MAVSDK-Python``). Each script i
 into a temporary folder with two substitutions only, so that a run does not collide
 with anything else on the machine: the MAVLink port in ``udpin://0.0.0.0:14540`` and the
 ``mavsdk_server`` gRPC port (``System()`` → ``System(port=...)``). Every script gets a
-fresh ``codrone sitl --world straight``.
+fresh ``codrone sitl --world straight`` (or ``--seed N``) with no other behaviour flag:
+only its ports and its result file are chosen here.
 
 Verdicts: ``pass`` (exited 0 and printed no failure, or a script that runs forever
 reached its loop without an error), ``unsupported`` (failed at once with UNSUPPORTED
 for a feature the stand-in does not emulate: the clean answer), ``fail``, ``timeout``.
 
     python tools/run_mavsdk_examples.py --examples-dir ~/src/MAVSDK-Python/examples
+    python tools/run_mavsdk_examples.py --examples-dir ... --seed 7   # a generated road
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ class Outcome:
     verdict: str
     seconds: float
     detail: str
+    episode_end: str  # how the bridge's episode ended ("stopped": on the road throughout)
 
 
 def _free_port(kind: int) -> int:
@@ -89,21 +92,22 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 def run_one(
-    name: str, examples: Path, python: Path, codrone: list[str], out: Path, timeout_s: float
+    name: str, examples: Path, python: Path, codrone: list[str], out: Path, timeout_s: float,
+    world: list[str],
 ) -> Outcome:
     source = examples / f"{name}.py"
     if not source.exists():
-        return Outcome(name, "missing", 0.0, f"{source} not found")
+        return Outcome(name, "missing", 0.0, f"{source} not found", "")
+    result_path = out / f"{name}.result.json"
+    result_path.unlink(missing_ok=True)
     mav_port, grpc_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
     cam_port = _free_port(socket.SOCK_STREAM)
     with tempfile.TemporaryDirectory(prefix=f"mavsdk-{name}-") as tmp:
         script = _prepare(source, Path(tmp), mav_port, grpc_port)
         bridge_log = (out / f"{name}.bridge.log").open("w")
         bridge = subprocess.Popen(
-            [*codrone, "sitl", "--world", "straight", "--mavlink-port", str(mav_port),
-             "--camera-port", str(cam_port), "--result", str(out / f"{name}.result.json"),
-             # The examples fly off the test road, which ends the episode; keep serving.
-             "--grace", str(timeout_s + 30.0)],
+            [*codrone, "sitl", *world, "--mavlink-port", str(mav_port),
+             "--camera-port", str(cam_port), "--result", str(result_path)],
             stdout=bridge_log, stderr=subprocess.STDOUT,
         )  # fmt: skip
         log_path = out / f"{name}.log"
@@ -128,7 +132,11 @@ def run_one(
     failed = [ln for ln in lines if _FAILURE.search(ln) and "Traceback" not in ln]
     said = [ln for ln in lines if not ln.startswith(("INFO:", "DEBUG:"))] or [""]
     detail = raised[-1] if raised else failed[0] if failed else said[-1]
-    return Outcome(name, verdict, round(seconds, 1), detail.strip()[:160])
+    try:
+        end = str(json.loads(result_path.read_text())["end_reason"])
+    except (OSError, ValueError, KeyError):
+        end = "no result"
+    return Outcome(name, verdict, round(seconds, 1), detail.strip()[:160], end)
 
 
 def _watch(
@@ -171,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("out/px4-examples"))
     parser.add_argument("--timeout", type=float, default=150.0, help="wall s per script")
     parser.add_argument("--only", nargs="*", default=None, help="a subset of the scripts")
+    parser.add_argument("--world", default="straight", help="codrone sitl --world")
+    parser.add_argument("--seed", type=int, default=None, help="a generated world instead")
     args = parser.parse_args(argv)
     if args.examples_dir is None or not Path(args.examples_dir).is_dir():
         print("give --examples-dir (or EXAMPLES_DIR=): MAVSDK-Python's examples/ folder")
@@ -180,13 +190,15 @@ def main(argv: list[str] | None = None) -> int:
     codrone = [shutil.which("codrone") or sys.executable]
     if codrone[0] == sys.executable:
         codrone += ["-m", "codrone.cli"]
+    world = ["--world", args.world] if args.seed is None else ["--seed", str(args.seed)]
     outcomes = [
-        run_one(name, Path(args.examples_dir), python, codrone, args.out, args.timeout)
+        run_one(name, Path(args.examples_dir), python, codrone, args.out, args.timeout, world)
         for name in (args.only or SCRIPTS)
     ]
-    print(f"{'example':34s} {'result':12s} {'s':>6s}  detail")
+    print(f"codrone sitl {' '.join(world)}")
+    print(f"{'example':34s} {'result':12s} {'s':>6s}  {'episode':10s} detail")
     for o in outcomes:
-        print(f"{o.script:34s} {o.verdict:12s} {o.seconds:6.1f}  {o.detail}")
+        print(f"{o.script:34s} {o.verdict:12s} {o.seconds:6.1f}  {o.episode_end:10s} {o.detail}")
     (args.out / "summary.json").write_text(json.dumps([asdict(o) for o in outcomes], indent=2))
     return 0 if all(o.verdict in ("pass", "unsupported") for o in outcomes) else 1
 
