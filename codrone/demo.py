@@ -148,7 +148,8 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
         "sitl", "--seed", str(args.seed), "--difficulty", args.difficulty,
         "--speed", str(args.speed), "--time-limit", str(args.duration),
         "--mavlink-port", str(mav_port), "--camera-port", str(cam_port),
-        "--result", str(out / "bridge.json"), "--grace", "120", *world], out / "bridge.log",
+        "--result", str(out / "bridge.json"), "--grace", "120",
+        "--end-on", "collision,deviation,time-limit", *world], out / "bridge.log",
     )  # fmt: skip
     settings: dict[str, Any] = {}
     token = secrets.token_hex(16)  # loopback only, but the edge is asked as on a network

@@ -68,16 +68,22 @@ def start_bridge(
     mavlink_port: int | None = None,
     camera_port: int | None = None,
     name: str = "bridge",
+    end_on: str | None = "collision,deviation",
 ) -> BridgeProcess:
     """``mavlink_port``: where the bridge sends (the companion's port, or a proxy's);
-    given ports let a second bridge take the place of a first one."""
+    given ports let a second bridge take the place of a first one. ``end_on``: the
+    episode ends that end the bridge, as the tests have always flown (None: a plain
+    ``codrone sitl``, which serves until stopped); "time-limit" joins with --time-limit."""
+    if end_on is not None and "--time-limit" in extra:
+        end_on += ",time-limit"
+    ends = [] if end_on is None else ["--end-on", end_on]
     mav_port = mavlink_port or free_port(socket.SOCK_DGRAM)
     cam_port = camera_port or free_port(socket.SOCK_STREAM)
     result = tmp_path / f"{name}.json"
     log_path = tmp_path / f"{name}.log"
     cmd = [sys.executable, "-m", "codrone.cli", "sitl", "--world", world,
            "--mavlink-port", str(mav_port), "--camera-port", str(cam_port),
-           "--result", str(result), *extra]  # fmt: skip
+           "--result", str(result), *ends, *extra]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=log_path.open("w"), stderr=subprocess.STDOUT)
     return BridgeProcess(proc, mav_port, cam_port, result, log_path)
 

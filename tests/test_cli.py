@@ -51,6 +51,11 @@ def test_a_missing_world_file_is_a_clear_error_and_exit_code_2(tmp_path, caplog)
     assert "cannot start the bridge" in caplog.text
 
 
+def test_ending_on_a_time_limit_that_was_not_given_is_a_clear_error(caplog):
+    assert main(["sitl", "--world", "straight", "--end-on", "deviation,time-limit"]) == 2
+    assert "needs a time limit" in caplog.text
+
+
 @pytest.mark.parametrize(
     "extra,expected",
     [(["--policy", "bogus"], "unknown policy 'bogus'"),

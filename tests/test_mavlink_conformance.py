@@ -20,7 +20,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from sitl_bridge.bridge import BridgeConfig, run_bridge  # noqa: E402
+from sitl_bridge.bridge import BridgeConfig, parse_end_on, run_bridge  # noqa: E402
 from sitl_bridge.px4 import FlightMode, MavResult  # noqa: E402
 
 pytestmark = pytest.mark.timeout(60)
@@ -233,3 +233,52 @@ def test_ping_is_answered_and_params_round_trip(bridge) -> None:
     client.conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
     value = client.recv("PARAM_VALUE", cond=lambda m: m.param_id == "MIS_TAKEOFF_ALT")
     assert value.param_value == pytest.approx(4.0)
+
+
+def test_off_the_road_the_bridge_serves_on_and_records_deviation(bridge) -> None:
+    """A plain bridge (no end_on) outlives its episode: an offboard position setpoint
+    15 m right of the 7 m road ends the episode (``deviation``), and sim time, heartbeats
+    and OFFBOARD go on for longer than any grace."""
+    client, running = bridge
+    client.wait_ready()
+
+    def setpoint() -> None:  # MAVSDK set_position_ned: 15 m east, 3 m up, nose north
+        client.conn.mav.set_position_target_local_ned_send(
+            0, 1, 1, 1, 0x09F8, 0.0, 15.0, -3.0, NAN, NAN, NAN, NAN, NAN, NAN, 0.0, NAN
+        )
+
+    setpoint()
+    assert client.command(176, 129, 6) == MavResult.ACCEPTED  # OFFBOARD
+    assert client.command(400, 1.0) == MavResult.ACCEPTED
+    t_end = None
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        setpoint()
+        pos = client.recv("LOCAL_POSITION_NED")
+        if t_end is None and pos.y > 3.5 + 3.0 + 0.5:  # well past the deviation margin
+            t_end = pos.time_boot_ms / 1000.0
+        if t_end is not None and pos.time_boot_ms / 1000.0 > t_end + 6.0:
+            break
+        time.sleep(0.05 / SPEED)
+    assert t_end is not None, "never left the road"
+    assert running.thread.is_alive()
+    hb = client.recv("HEARTBEAT")
+    assert FlightMode.from_custom_mode(hb.custom_mode) is FlightMode.OFFBOARD
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert client.recv("LOCAL_POSITION_NED").y == pytest.approx(15.0, abs=0.5)
+    result = running.finish()
+    assert result["end_reason"] == "deviation" and result["end_on"] == []
+    assert result["sim_time_s"] < t_end + 0.5  # the episode's metrics stop at its end
+    assert result["served_until_s"] > t_end + 6.0
+    assert result["final_mode"] == "OFFBOARD" and result["armed_at_end"]
+
+
+def test_end_on_names_only_the_episode_ends() -> None:
+    for bad in ("", "crash", "collision,,landing", "time_limit"):
+        with pytest.raises(ValueError, match="--end-on takes"):
+            parse_end_on(bad)
+    assert parse_end_on(" collision,time-limit ") == {"collision", "time_limit"}
+    assert BridgeConfig().end_on == frozenset()  # a plain bridge serves until stopped
+    with pytest.raises(ValueError, match="needs a time limit"):
+        BridgeConfig(end_on=parse_end_on("deviation,time-limit"))
+    assert BridgeConfig(time_limit_s=5.0, end_on=parse_end_on("time-limit")).end_on

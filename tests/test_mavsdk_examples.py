@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import math
 import threading
 import time
 from collections.abc import AsyncIterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import pytest
@@ -35,7 +36,7 @@ from mavsdk.plugins.offboard import (
 )
 from mavsdk.plugins.telemetry import FlightMode
 
-from tests.sitl_harness import start_bridge
+from tests.sitl_harness import BridgeProcess, start_bridge
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
@@ -47,6 +48,8 @@ class Drone:
     telemetry: TelemetryAsync
     geofence: GeofenceAsync
     mission: MissionAsync
+    bridge: BridgeProcess
+    result: dict[str, Any] = field(default_factory=dict)  # the bridge's, once stopped
 
     async def ned(self) -> tuple[float, float, float]:
         pos = (await asyncio.wait_for(self.telemetry.position_velocity_ned(), 5.0)).position
@@ -64,8 +67,9 @@ class Drone:
 
 @contextlib.asynccontextmanager
 async def drone(tmp_path) -> AsyncIterator[Drone]:
-    """A fresh ``codrone sitl --world straight`` and a MAVSDK 4.1 client on it, healthy."""
-    bridge = start_bridge(tmp_path, "straight")
+    """A fresh, plain ``codrone sitl --world straight`` (no flag a user would not pass)
+    and a MAVSDK 4.1 client on it, healthy."""
+    bridge = start_bridge(tmp_path, "straight", end_on=None)
     mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         await mavsdk.add_any_connection(f"udpin://0.0.0.0:{bridge.mavlink_port}")
@@ -73,7 +77,7 @@ async def drone(tmp_path) -> AsyncIterator[Drone]:
         assert system is not None, f"no autopilot; log:\n{bridge.log_path.read_text()}"
         d = Drone(
             ActionAsync(system), OffboardAsync(system), TelemetryAsync(system),
-            GeofenceAsync(system), MissionAsync(system),
+            GeofenceAsync(system), MissionAsync(system), bridge,
         )  # fmt: skip
         deadline = time.monotonic() + 30.0
         while True:  # as the examples do: global position and home ok
@@ -83,8 +87,8 @@ async def drone(tmp_path) -> AsyncIterator[Drone]:
             assert time.monotonic() < deadline, "never healthy"
             await asyncio.sleep(0.25)
         yield d
-        result = bridge.result()
-        assert result["mavlink"]["handler_errors"] == 0
+        d.result = bridge.result()
+        assert d.result["mavlink"]["handler_errors"] == 0
     finally:
         bridge.kill()
         # MAVSDK's destroy joins its threads; keep it off the loop and bounded.
@@ -131,6 +135,43 @@ async def test_offboard_velocity_body(tmp_path) -> None:
         n, e, down = await d.ned()
         assert n > 2.5 and abs(e) < 0.5 and down < -2.0
         await d.offboard.stop()
+
+
+async def test_off_the_road_the_autopilot_keeps_serving_and_records_deviation(tmp_path):
+    """An offboard script flies right off the straight road (7 m wide: the episode ends
+    past 3.5 + 3 m): the plain bridge writes ``deviation`` and goes on being an autopilot,
+    well past the old 3 s grace; offboard stops into Hold, it lands and disarms."""
+    async with drone(tmp_path) as d:
+        await start_offboard_at_once(
+            d, lambda: d.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
+        )
+        await d.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, -2.0, 0.0))
+        await asyncio.sleep(1.5)
+        await d.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 5.0, 0.0, 0.0))
+        deadline = time.monotonic() + 15.0
+        while (await d.ned())[1] < 10.0:  # the road runs north: right of travel is east
+            assert time.monotonic() < deadline, "never left the road"
+            await asyncio.sleep(0.1)
+        await d.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
+        deadline = time.monotonic() + 10.0
+        while not d.bridge.result_path.exists():  # written at the episode's end
+            assert time.monotonic() < deadline, "the episode never ended"
+            await asyncio.sleep(0.1)
+        assert json.loads(d.bridge.result_path.read_text())["end_reason"] == "deviation"
+        await asyncio.sleep(5.0)
+        assert d.bridge.proc.poll() is None, "the autopilot went away"
+        assert await d.mode() == FlightMode.OFFBOARD
+        await d.offboard.stop()
+        await d.wait_mode(FlightMode.HOLD, 3.0)
+        await d.action.land()
+        deadline = time.monotonic() + 30.0
+        while await asyncio.wait_for(d.telemetry.armed(), 5.0):
+            assert time.monotonic() < deadline, "never landed and disarmed"
+            await asyncio.sleep(0.2)
+    assert d.result["end_reason"] == "deviation"
+    assert d.result["served_until_s"] > d.result["sim_time_s"] + 8.0
+    assert d.result["final_mode"] == "LAND" and d.result["armed_at_end"] is False
+    assert d.result["collisions"] == 0
 
 
 async def test_offboard_position_ned(tmp_path) -> None:

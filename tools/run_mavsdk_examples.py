@@ -65,7 +65,7 @@ def _free_port(kind: int) -> int:
 
 def ensure_venv(venv: Path, requirement: str) -> Path:
     """The examples' interpreter: ``venv`` with ``requirement`` installed (once)."""
-    python = venv / "bin" / "python"
+    python = venv.absolute() / "bin" / "python"  # not resolve(): that leaves the venv
     if not python.exists():
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
         subprocess.run([str(python), "-m", "pip", "install", "--quiet", requirement], check=True)
