@@ -85,7 +85,9 @@ class Px4Emulator:
 
     @property
     def landed_state(self) -> LandedState:
-        on_ground = self.vehicle.state.on_ground
+        # A wreck is down as far as the autopilot knows: PX4's land detector reports
+        # landed whenever the vehicle is disarmed, and a crash disarms it.
+        on_ground = self.vehicle.state.on_ground or self.crashed
         if self.armed and self.mode is FlightMode.TAKEOFF:
             return LandedState.TAKEOFF
         if on_ground:

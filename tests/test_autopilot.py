@@ -270,6 +270,7 @@ def test_collision_disarms_and_refuses_arming() -> None:
     rig.takeoff()
     rig.ap.report_collision(rig.t)
     assert not rig.ap.armed
+    assert rig.ap.landed_state is LandedState.ON_GROUND  # as PX4 reports any disarmed vehicle
     rig.run(2.0)
     assert rig.cmd(ARM, 1.0) == MavResult.DENIED
     assert rig.cmd(ARM, 1.0, 21196.0) == MavResult.DENIED
