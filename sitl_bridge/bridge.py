@@ -139,6 +139,11 @@ class _Episode:
         self.trajectory: list[tuple[float, float, float]] = []  # (t, north, east), sim s / m
         self._was_colliding = False
 
+    @property
+    def colliding(self) -> bool:
+        """In contact on the last observed step."""
+        return self._was_colliding
+
     def observe(self, truth: Any) -> None:
         onset = truth.collision and not self._was_colliding
         self._was_colliding = truth.collision
@@ -168,8 +173,13 @@ def run_bridge(
     world = load_world(config)
     sim = SimCore(
         world,
-        SimConfig(config.physics_hz, config.camera, config.deviation_margin_m, None),
-    )
+        SimConfig(
+            config.physics_hz, config.camera, config.deviation_margin_m, None,
+            # Ending on a collision keeps the evaluations' rule, a crash; serving on, a
+            # contact is a bump that PX4 flies on from (see docs/sitl-autopilot.md).
+            bump_on_collision=END_COLLISION not in config.end_on,
+        ),
+    )  # fmt: skip
     emulator = Px4Emulator(sim.vehicle, config.px4, sim.t_s, config.home_alt_m)
     signing = None
     if config.signing_key_path is not None:
@@ -292,8 +302,13 @@ def _tick(
     emulator.update(sim.t_s)
     step = sim.step()
     truth = step.truth
-    if truth.collision:
-        emulator.report_collision(sim.t_s)
+    if truth.collision and END_COLLISION in config.end_on:
+        emulator.report_collision(sim.t_s)  # a crash: disarmed, EMERGENCY
+    elif truth.collision and not episode.colliding:
+        logger.warning(
+            "t=%.2f s: bumped into %s; stopped against it, still flying", sim.t_s,
+            truth.hit_kind,
+        )  # fmt: skip
     episode.observe(truth)
     limit = config.time_limit_s
     first = emulator.first_offboard_s
@@ -406,7 +421,7 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
         "--time-limit", type=float, default=None,
         help="flight time limit, sim s from the first OFFBOARD: ends the episode (recorded); "
         "ends the bridge only with --end-on time-limit",
-    )
+    )  # fmt: skip
     parser.add_argument("--mavlink-host", default="127.0.0.1", help="companion address")
     parser.add_argument("--mavlink-port", type=int, default=14540, help="companion UDP port")
     parser.add_argument("--camera-host", default="127.0.0.1", help="camera feed bind address")
@@ -415,7 +430,7 @@ def add_sitl_arguments(parser: argparse.ArgumentParser) -> None:
         "--end-on", type=_end_on_arg, default=frozenset(), metavar="ENDS",
         help="end the bridge when the episode ends this way: a comma-separated list of "
         "collision, deviation, time-limit (default: record the end, keep serving)",
-    )
+    )  # fmt: skip
     parser.add_argument(
         "--grace", type=float, default=3.0,
         help="wall s served after a stop signal or an --end-on end",

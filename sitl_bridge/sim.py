@@ -42,7 +42,9 @@ class SimConfig:
     """Physics rate (Hz), camera, deviation margin beyond the road edge (m), optional
     episode time limit (sim s), streaming window (m of road behind / ahead of the drone),
     drone collision box full extents (m); ``mesh_ground`` renders the ground as meshes
-    instead of compositing it analytically (same picture, about twice the frame cost)."""
+    instead of compositing it analytically (same picture, about twice the frame cost);
+    ``bump_on_collision``: a contact stops the vehicle against what it touched and it
+    flies on (a bump), instead of freezing it there with its motors off (a crash)."""
 
     physics_hz: float = 100.0
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -53,6 +55,7 @@ class SimConfig:
     drone_size_m: tuple[float, float, float] = (0.5, 0.5, 0.15)
     # True draws the flat ground with TinyRenderer too (slower; for cross-checks).
     mesh_ground: bool = False
+    bump_on_collision: bool = False
 
     def __post_init__(self) -> None:
         if self.physics_hz <= 0.0:
@@ -197,13 +200,23 @@ class SimCore:
     def step(self) -> StepResult:
         """One physics tick of ``dt_s``: vehicle, body pose, contacts, end conditions,
         streaming, and the camera when the clock crosses its next k / rate_hz instant."""
+        bump = self.config.bump_on_collision
+        before = self.vehicle.state.position_ned.copy() if bump else None
         if not self._frozen:
             self.vehicle.step(self.dt_s)
         self._steps += 1
         self._place_body()
         self._move_obstacles()
         collision, hit_kind = self._in_contact()
-        if collision and not self._frozen:
+        if collision and before is not None:
+            # A bump: back to where this step began, stopped; the controller flies on and
+            # presses against the obstacle until it is told to go elsewhere.
+            st = self.vehicle.state
+            st.position_ned[:] = before
+            st.velocity_ned[:] = 0.0
+            st.acceleration_ned[:] = 0.0
+            self._place_body()
+        elif collision and not self._frozen:
             # Freeze where it hit: motors off, no falling through whatever it touched.
             self.vehicle.idle()
             st = self.vehicle.state

@@ -73,12 +73,12 @@ class Client:
 class Running:
     """A bridge in a thread and the client talking to it."""
 
-    def __init__(self) -> None:
+    def __init__(self, world: str = "straight") -> None:
         self.client = Client()
         self.stop = threading.Event()
         self.result: dict = {}
         config = BridgeConfig(
-            world="straight", speed=SPEED, mavlink_port=self.client.port, camera_port=0,
+            world=world, speed=SPEED, mavlink_port=self.client.port, camera_port=0,
             grace_s=0.1,
         )  # fmt: skip
         self.thread = threading.Thread(
@@ -270,7 +270,7 @@ def test_off_the_road_the_bridge_serves_on_and_records_deviation(bridge) -> None
     assert result["end_reason"] == "deviation" and result["end_on"] == []
     assert result["sim_time_s"] < t_end + 0.5  # the episode's metrics stop at its end
     assert result["served_until_s"] > t_end + 6.0
-    assert result["final_mode"] == "OFFBOARD" and result["armed_at_end"]
+    assert result["armed_at_end"]  # in the air (OFFBOARD, or Hold once setpoints stopped)
 
 
 def test_end_on_names_only_the_episode_ends() -> None:
@@ -282,3 +282,48 @@ def test_end_on_names_only_the_episode_ends() -> None:
     with pytest.raises(ValueError, match="needs a time limit"):
         BridgeConfig(end_on=parse_end_on("deviation,time-limit"))
     assert BridgeConfig(time_limit_s=5.0, end_on=parse_end_on("time-limit")).end_on
+
+
+def test_serving_on_a_collision_is_a_bump_the_vehicle_flies_on_from() -> None:
+    """Without --end-on collision, flying into the wall (15 m down the road) stops the
+    vehicle against it, still armed in OFFBOARD; it backs off when told to."""
+    run = Running("wall")
+    client = run.client
+    try:
+        client.recv("HEARTBEAT", timeout=20.0)
+        client.wait_ready()
+
+        def velocity(fwd: float, down: float = 0.0) -> None:  # MAVSDK set_velocity_body
+            client.conn.mav.set_position_target_local_ned_send(
+                0, 1, 1, 8, 0x05C7, NAN, NAN, NAN, fwd, 0.0, down, NAN, NAN, NAN, NAN, 0.0
+            )
+
+        def position_now() -> Any:  # the newest LOCAL_POSITION_NED, not a queued one
+            client.sim_now_s()
+            return client.recv("LOCAL_POSITION_NED")
+
+        def fly(fwd: float, sim_s: float, down: float = 0.0) -> Any:
+            t0 = position_now().time_boot_ms / 1000.0
+            while True:
+                velocity(fwd, down)
+                pos = position_now()
+                if pos.time_boot_ms / 1000.0 > t0 + sim_s:
+                    return pos
+                time.sleep(0.05 / SPEED)
+
+        velocity(0.0)
+        assert client.command(176, 129, 6) == MavResult.ACCEPTED  # OFFBOARD
+        assert client.command(400, 1.0) == MavResult.ACCEPTED
+        assert fly(0.0, 2.0, down=-1.0).z < -1.5  # up to 2 m: the wall is 4 m high
+        pos = fly(3.0, 9.0)  # 27 m of asking; the wall is at 15 m
+        assert 14.0 < pos.x < 15.0
+        hb = client.recv("HEARTBEAT")
+        assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert hb.system_status == mavlink.MAV_STATE_ACTIVE  # not a crash
+        assert FlightMode.from_custom_mode(hb.custom_mode) is FlightMode.OFFBOARD
+        assert fly(-2.0, 3.0).x < 11.0  # backed off the wall
+    finally:
+        result = run.finish()
+        client.conn.close()
+    assert result["end_reason"] == "collision" and result["collisions"] == 1
+    assert result["armed_at_end"] and result["hit_obstacle_kind"] == "wall"

@@ -66,6 +66,26 @@ def test_flying_into_a_wall_ends_with_collision_and_freezes_the_vehicle():
         assert np.allclose(sim.vehicle.state.position_ned, hit)  # no falling, no drifting
 
 
+def test_a_bump_stops_the_vehicle_at_the_wall_and_it_flies_on():
+    cfg = SimConfig(camera=CameraConfig(rate_hz=0.01), bump_on_collision=True)
+    with SimCore(wall_world(15.0), cfg) as sim:
+        _take_off(sim)
+        sim.vehicle.set_velocity_body(3.0, 0.0, 0.0, 0.0)
+        for _ in range(1000):
+            if sim.step().truth.end_reason:
+                break
+        assert sim.end_reason == "collision"
+        for _ in range(100):  # still pressing against the wall: held there, not through
+            truth = sim.step().truth
+        assert 14.0 < truth.position_ned[0] < 15.0
+        assert truth.position_ned[2] == pytest.approx(-2.0, abs=0.05)  # motors on: no fall
+        sim.vehicle.set_velocity_body(-2.0, 0.0, 0.0, 0.0)
+        for _ in range(200):
+            truth = sim.step().truth
+        assert truth.position_ned[0] < 12.0 and not truth.collision  # backed off
+        assert truth.end_reason == "collision"  # the episode's end stays recorded
+
+
 def test_lateral_flight_off_the_road_ends_with_deviation():
     with SimCore(straight_world(), QUIET) as sim:
         _take_off(sim)

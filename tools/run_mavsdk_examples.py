@@ -94,7 +94,7 @@ def _stop(proc: subprocess.Popen) -> None:
 def run_one(
     name: str, examples: Path, python: Path, codrone: list[str], out: Path, timeout_s: float,
     world: list[str],
-) -> Outcome:
+) -> Outcome:  # fmt: skip
     source = examples / f"{name}.py"
     if not source.exists():
         return Outcome(name, "missing", 0.0, f"{source} not found", "")
