@@ -50,6 +50,7 @@ logger = logging.getLogger(__name__)
 
 _MAX_CATCHUP_TICKS = 20  # ticks run back to back before the clock is re-based
 _TRAJECTORY_PERIOD_S = 0.5  # sim s between trajectory samples in the result
+_CONTACT_GAP_S = 0.5  # sim s without contact before the next one counts as a new collision
 # ``--end-on`` names -> the episode end reasons they stand for.
 END_ON_NAMES = {"collision": END_COLLISION, "deviation": END_DEVIATION,
                 "time-limit": END_TIME_LIMIT}  # fmt: skip
@@ -137,16 +138,17 @@ class _Episode:
         self.max_lateral_m = 0.0
         self.end_t_s: float | None = None
         self.trajectory: list[tuple[float, float, float]] = []  # (t, north, east), sim s / m
-        self._was_colliding = False
+        self._last_contact_s = -math.inf
 
-    @property
-    def colliding(self) -> bool:
-        """In contact on the last observed step."""
-        return self._was_colliding
+    def is_onset(self, truth: Any) -> bool:
+        """A new contact: the first after ``_CONTACT_GAP_S`` without one. A bump moves
+        the vehicle back out each tick while it presses on, so contact flickers."""
+        return bool(truth.collision) and truth.t_s - self._last_contact_s > _CONTACT_GAP_S
 
     def observe(self, truth: Any) -> None:
-        onset = truth.collision and not self._was_colliding
-        self._was_colliding = truth.collision
+        onset = self.is_onset(truth)
+        if truth.collision:
+            self._last_contact_s = truth.t_s
         if self.end_t_s is not None:
             self.collisions_after_end += int(onset)
             return
@@ -304,7 +306,7 @@ def _tick(
     truth = step.truth
     if truth.collision and END_COLLISION in config.end_on:
         emulator.report_collision(sim.t_s)  # a crash: disarmed, EMERGENCY
-    elif truth.collision and not episode.colliding:
+    elif episode.is_onset(truth):
         logger.warning(
             "t=%.2f s: bumped into %s; stopped against it, still flying", sim.t_s,
             truth.hit_kind,

@@ -326,4 +326,5 @@ def test_serving_on_a_collision_is_a_bump_the_vehicle_flies_on_from() -> None:
         result = run.finish()
         client.conn.close()
     assert result["end_reason"] == "collision" and result["collisions"] == 1
+    assert result["collisions_after_end"] == 0  # pressing on is the same collision
     assert result["armed_at_end"] and result["hit_obstacle_kind"] == "wall"
