@@ -20,7 +20,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from sitl_bridge.bridge import BridgeConfig, run_bridge  # noqa: E402
+from sitl_bridge.bridge import BridgeConfig, parse_end_on, run_bridge  # noqa: E402
 from sitl_bridge.px4 import FlightMode, MavResult  # noqa: E402
 
 pytestmark = [pytest.mark.realtime, pytest.mark.timeout(60)]
@@ -87,12 +87,12 @@ class Client:
 class Running:
     """A bridge in a thread and the client talking to it."""
 
-    def __init__(self, speed: float = SPEED) -> None:
+    def __init__(self, speed: float = SPEED, world: str = "straight") -> None:
         self.client = Client()
         self.stop = threading.Event()
         self.result: dict = {}
         config = BridgeConfig(
-            world="straight", speed=speed, mavlink_port=self.client.port, camera_port=0,
+            world=world, speed=speed, mavlink_port=self.client.port, camera_port=0,
             grace_s=0.1,
         )  # fmt: skip
         self.thread = threading.Thread(
@@ -242,3 +242,98 @@ def test_ping_is_answered_and_params_round_trip(bridge) -> None:
     client.conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
     value = client.recv("PARAM_VALUE", cond=lambda m: m.param_id == "MIS_TAKEOFF_ALT")
     assert value.param_value == pytest.approx(4.0)
+
+
+def test_off_the_road_the_bridge_serves_on_and_records_deviation(bridge) -> None:
+    """A plain bridge (no end_on) outlives its episode: an offboard position setpoint
+    15 m right of the 7 m road ends the episode (``deviation``), and sim time, heartbeats
+    and OFFBOARD go on for longer than any grace."""
+    client, running = bridge
+    client.wait_ready()
+
+    def setpoint() -> None:  # MAVSDK set_position_ned: 15 m east, 3 m up, nose north
+        client.conn.mav.set_position_target_local_ned_send(
+            0, 1, 1, 1, 0x09F8, 0.0, 15.0, -3.0, NAN, NAN, NAN, NAN, NAN, NAN, 0.0, NAN
+        )
+
+    setpoint()
+    assert client.command(176, 129, 6) == MavResult.ACCEPTED  # OFFBOARD
+    assert client.command(400, 1.0) == MavResult.ACCEPTED
+    t_end = None
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        setpoint()
+        pos = client.recv("LOCAL_POSITION_NED")
+        if t_end is None and pos.y > 3.5 + 3.0 + 0.5:  # well past the deviation margin
+            t_end = pos.time_boot_ms / 1000.0
+        if t_end is not None and pos.time_boot_ms / 1000.0 > t_end + 6.0:
+            break
+        time.sleep(0.05 / SPEED)
+    assert t_end is not None, "never left the road"
+    assert running.thread.is_alive()
+    hb = client.recv("HEARTBEAT")
+    assert FlightMode.from_custom_mode(hb.custom_mode) is FlightMode.OFFBOARD
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert client.recv("LOCAL_POSITION_NED").y == pytest.approx(15.0, abs=0.5)
+    result = running.finish()
+    assert result["end_reason"] == "deviation" and result["end_on"] == []
+    assert result["sim_time_s"] < t_end + 0.5  # the episode's metrics stop at its end
+    assert result["served_until_s"] > t_end + 6.0
+    assert result["armed_at_end"]  # in the air (OFFBOARD, or Hold once setpoints stopped)
+
+
+def test_end_on_names_only_the_episode_ends() -> None:
+    for bad in ("", "crash", "collision,,landing", "time_limit"):
+        with pytest.raises(ValueError, match="--end-on takes"):
+            parse_end_on(bad)
+    assert parse_end_on(" collision,time-limit ") == {"collision", "time_limit"}
+    assert BridgeConfig().end_on == frozenset()  # a plain bridge serves until stopped
+    with pytest.raises(ValueError, match="needs a time limit"):
+        BridgeConfig(end_on=parse_end_on("deviation,time-limit"))
+    assert BridgeConfig(time_limit_s=5.0, end_on=parse_end_on("time-limit")).end_on
+
+
+def test_serving_on_a_collision_is_a_bump_the_vehicle_flies_on_from() -> None:
+    """Without --end-on collision, flying into the wall (15 m down the road) stops the
+    vehicle against it, still armed in OFFBOARD; it backs off when told to."""
+    run = Running("wall")
+    client = run.client
+    try:
+        client.recv("HEARTBEAT", timeout=20.0)
+        client.wait_ready()
+
+        def velocity(fwd: float, down: float = 0.0) -> None:  # MAVSDK set_velocity_body
+            client.conn.mav.set_position_target_local_ned_send(
+                0, 1, 1, 8, 0x05C7, NAN, NAN, NAN, fwd, 0.0, down, NAN, NAN, NAN, NAN, 0.0
+            )
+
+        def position_now() -> Any:  # the newest LOCAL_POSITION_NED, not a queued one
+            client.sim_now_s()
+            return client.recv("LOCAL_POSITION_NED")
+
+        def fly(fwd: float, sim_s: float, down: float = 0.0) -> Any:
+            t0 = position_now().time_boot_ms / 1000.0
+            while True:
+                velocity(fwd, down)
+                pos = position_now()
+                if pos.time_boot_ms / 1000.0 > t0 + sim_s:
+                    return pos
+                time.sleep(0.05 / SPEED)
+
+        velocity(0.0)
+        assert client.command(176, 129, 6) == MavResult.ACCEPTED  # OFFBOARD
+        assert client.command(400, 1.0) == MavResult.ACCEPTED
+        assert fly(0.0, 2.0, down=-1.0).z < -1.5  # up to 2 m: the wall is 4 m high
+        pos = fly(3.0, 9.0)  # 27 m of asking; the wall is at 15 m
+        assert 14.0 < pos.x < 15.0
+        hb = client.recv("HEARTBEAT")
+        assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert hb.system_status == mavlink.MAV_STATE_ACTIVE  # not a crash
+        assert FlightMode.from_custom_mode(hb.custom_mode) is FlightMode.OFFBOARD
+        assert fly(-2.0, 3.0).x < 11.0  # backed off the wall
+    finally:
+        result = run.finish()
+        client.conn.close()
+    assert result["end_reason"] == "collision" and result["collisions"] == 1
+    assert result["collisions_after_end"] == 0  # pressing on is the same collision
+    assert result["armed_at_end"] and result["hit_obstacle_kind"] == "wall"
