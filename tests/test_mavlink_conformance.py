@@ -296,7 +296,7 @@ def test_end_on_names_only_the_episode_ends() -> None:
 def test_serving_on_a_collision_is_a_bump_the_vehicle_flies_on_from() -> None:
     """Without --end-on collision, flying into the wall (15 m down the road) stops the
     vehicle against it, still armed in OFFBOARD; it backs off when told to."""
-    run = Running("wall")
+    run = Running(world="wall")
     client = run.client
     try:
         client.recv("HEARTBEAT", timeout=20.0)
