@@ -159,6 +159,7 @@ class CompanionApp:
             self.vlm = VlmSupervisor(InvocationStrategy(invocation), vlm(executor), executor,
                                      self.loop, self.authority, self.link)  # fmt: skip
             self.loop.on_flown = self.vlm.on_flown
+            self.driver.on_authority_lost.append(self.vlm.authority_lost)
         self.stop_requested = asyncio.Event()
         self.log_limiter = RepeatLimiter(window_s=10.0)
         self._tasks: list[asyncio.Task[None]] = []

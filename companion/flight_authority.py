@@ -103,6 +103,9 @@ class AuthorityDriver:
         self._side_tasks: set[asyncio.Task[None]] = set()
         self._seen = machine.transition_count
         self._wake = asyncio.Event()
+        # Called with the reason when the companion stops flying (a hand-over, a lost
+        # link, a stop): the VLM supervisor ends its session there, whatever it awaits.
+        self.on_authority_lost: list[Callable[[str], None]] = []
 
     # -- what the autopilot says --------------------------------------------------------
     def view(self) -> VehicleView:
@@ -255,7 +258,7 @@ class AuthorityDriver:
     async def _execute(self, command: Command) -> None:
         ok, detail = False, ""
         try:
-            if not self.machine.permits(command, self.view()):
+            if not self.machine.confirm(command, self.view(), self.clock()):
                 detail = "dropped: the vehicle changed before it was sent"
                 log.info("%s %s", command.value, detail)
                 return
@@ -323,7 +326,11 @@ class AuthorityDriver:
             self.navigation.start_navigation()
             self.notifier.status("navigating")
         elif before in FLOWN and after not in FLOWN:
+            self.streamer.drop_target()  # a VLM target belongs to the session that just ended
             self.navigation.stop_navigation()
+        if before in FLOWN and after not in FLOWN:
+            for hook in self.on_authority_lost:
+                hook(why)
         if after is State.HANDED_OVER:
             self.notifier.status(f"handed over ({why}); waiting for the operator")
         elif after is State.PARKED:

@@ -13,7 +13,9 @@ to the authority driver (:mod:`companion.flight_authority`), in its own task.
 During a VLM session the stream carries a position target instead (``hold_target``): a
 local NED position and yaw the executor set, sent every tick as long as authority says
 the companion flies. A held target is a standing decision — it does not go stale — and
-``release_target`` hands the stream back to the decision loop from zero velocity.
+``release_target`` hands the stream back to the decision loop from zero velocity. Any
+change of authority (a hand-over, a lost link, a re-engage) drops the target
+(``drop_target``): it belongs to the session that authority just ended.
 """
 
 from __future__ import annotations
@@ -100,6 +102,13 @@ class SetpointStreamer:
         self._decided_at = self.clock()
         self._wake.set()
 
+    def drop_target(self) -> None:
+        """Authority ended the session: forget the target and the last decision, so
+        nothing the session or the loop decided before is flown again."""
+        if self.target is not None:
+            log.info("VLM target dropped: flight authority changed")
+        self.reset()
+
     def submit(self, command: VelocityCommand) -> asyncio.Future[float]:
         """Hand over a fresh decision; the future gets the wall time it was first sent, or
         is cancelled if the decision is superseded or never flown."""
@@ -112,7 +121,9 @@ class SetpointStreamer:
         return sent
 
     def reset(self) -> None:
-        """Forget the last decision (a new flight starts from zero velocity)."""
+        """Forget the last decision and any held target (a new flight starts from zero
+        velocity, never from an old VLM target)."""
+        self.target = None
         self._command = ZERO
         self._decided_at = -1e9
         self._cancel_pending()

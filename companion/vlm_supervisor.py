@@ -7,7 +7,8 @@ telemetry). On a trigger, the session starts only if flight authority allows it
 computed, not flown), the executor holds the current position through the setpoint
 stream, and the session (given by the command line, which owns the cloud module: the
 companion never imports it) runs. However it ends — no call, a budget, endpoint trouble,
-or authority lost to the pilot or a failsafe — the target is released, the decision loop
+or authority lost to the pilot or a failsafe (the driver's ``on_authority_lost`` cancels
+the session at once, also while it waits for the cloud) — the target is released, the decision loop
 flies again from rest, and the strategy's cooldown starts.
 """
 
@@ -60,6 +61,7 @@ class VlmSupervisor:
         self.task: asyncio.Task[None] | None = None
         self.sessions = 0
         self.last_report: Any = None
+        self._ending = False  # authority_lost cancelled the session
 
     def on_flown(self, decision: NavDecision) -> None:
         """The decision loop's hook: observe, and start a session on a trigger."""
@@ -83,12 +85,24 @@ class VlmSupervisor:
         self.loop.paused = True
         self.task = asyncio.create_task(self._session(trigger), name="vlm-session")
 
+    def authority_lost(self, why: str) -> None:
+        """The driver's hook: the companion stopped flying. The session ends now, whatever
+        it waits for (the cloud's answer too); its target is already dropped."""
+        if self.task is not None and not self.task.done():
+            log.warning("VLM session ended: %s", why)
+            self._ending = True
+            self.task.cancel()
+
     async def _session(self, trigger: str) -> None:
         try:
             self.last_report = await self.runner.run(trigger)
+        except asyncio.CancelledError:
+            if not self._ending:  # the app is closing: let the cancel through
+                raise
         except Exception:  # the session must never take the companion down
             log.exception("VLM session failed")
         finally:
+            self._ending = False
             self.executor.finish()
             self.authority.end_vlm_session()
             self.loop.resume_after_session()

@@ -19,9 +19,10 @@ States (``State``)::
 The machine is pure: no clock (every call gets ``now_s``), no I/O, no asyncio. It answers
 two questions: ``step`` — which mode command to send now, if any (one at a time; the
 driver reports the outcome with ``command_done``) — and ``stream`` — what the setpoint
-stream sends this tick. The driver re-reads the vehicle and calls ``permits`` right
+stream sends this tick. The driver re-reads the vehicle and calls ``confirm`` right
 before it sends a command, so a command decided a moment ago is dropped if the pilot has
-moved since.
+moved since: every mode command goes out only from a mode the companion set, and a mode
+it did not set hands over.
 
 A VLM session (the cloud module, later) is a flag on the flown states: ``begin_vlm_session``
 while engaged; any loss of authority ends it and records why in ``vlm_ended_because``.
@@ -131,6 +132,7 @@ class FlightAuthority:
         self._retry_at = 0.0
         self._takeoff_step: Command | None = None  # the next takeoff command
         self._takeoff_seen = False  # the autopilot has shown TAKEOFF
+        self._start_mode: str | None = None  # the mode the start command found on the ground
         self._on_ground_since: float | None = None
         self._landing_since = 0.0
         # After a hand-over the operator re-engages by switching to OFFBOARD: that must be
@@ -151,7 +153,9 @@ class FlightAuthority:
         return self.state in OWNED
 
     def permits(self, command: Command, v: VehicleView) -> bool:
-        """Whether ``command`` (decided by ``step``) may still be sent, given a fresh view."""
+        """Whether ``command`` (decided by ``step``) may still be sent, given a fresh view.
+        Every mode command is checked against the mode the vehicle is in now: it goes out
+        only from a mode the companion set (or, before takeoff, the one it started from)."""
         if command is not self.pending or self.state not in OWNED or not v.link_up:
             return False
         if command is Command.START_OFFBOARD:
@@ -159,11 +163,40 @@ class FlightAuthority:
             # from a mode the pilot chose.
             ours = (HOLD,) if self.state is State.GUARD_HOLD else (HOLD, TAKEOFF)
             return v.mode in ours
+        if command is Command.HOLD:
+            return v.mode == OFFBOARD  # the guard's or the landing's Hold leaves our OFFBOARD
+        if command is Command.LAND:
+            return v.mode in (OFFBOARD, HOLD)
         if command is Command.ARM:
-            return v.armed is False and v.in_air is False
+            return v.armed is False and v.in_air is False and v.mode == self._start_mode
+        if command is Command.TAKEOFF:
+            # Armed on the ground, still in the mode the start command found: a switch
+            # between ARM and TAKEOFF is the pilot's.
+            return v.armed is True and v.in_air is False and v.mode == self._start_mode
         if command is Command.DISARM:
             return v.in_air is False
         return True
+
+    def confirm(self, command: Command, v: VehicleView, now_s: float) -> bool:
+        """``permits``, right before the send; a mode the companion did not set hands over
+        (the command is not sent). Returns whether to send."""
+        if self.permits(command, v):
+            return True
+        if command is self.pending and self.state in OWNED and v.link_up and not (
+            v.mode in _NO_INFO or self._mode_is_ours(v.mode)
+        ):
+            was_landing = self.state is State.LANDING
+            self._give_up(now_s, f"{v.mode} before {command.value} was sent: handing over")
+            if was_landing:
+                self._go(State.DONE, now_s, "stopped; the pilot has the vehicle")
+        return False
+
+    def _mode_is_ours(self, mode: str | None) -> bool:
+        if self.state is State.TAKING_OFF:
+            return mode in (self._start_mode, TAKEOFF, HOLD, OFFBOARD)
+        if self.state is State.LANDING:
+            return mode in (OFFBOARD, HOLD, LAND)
+        return mode in (OFFBOARD, HOLD)
 
     # -- operator events ----------------------------------------------------------------
     def request_start(self, v: VehicleView, now_s: float) -> tuple[bool, str]:
@@ -179,6 +212,7 @@ class FlightAuthority:
             return False, "the vehicle is armed or in the air: engage with OFFBOARD from the GCS"
         self._takeoff_step = Command.ARM
         self._takeoff_seen = False
+        self._start_mode = v.mode
         self._go(State.TAKING_OFF, now_s, "start command")
         return True, "arming and taking off"
 
@@ -277,6 +311,12 @@ class FlightAuthority:
         climbing = self._takeoff_seen or step in (Command.START_OFFBOARD, None)
         if climbing and v.mode not in (*_NO_INFO, TAKEOFF, HOLD, OFFBOARD):
             self._give_up(now_s, f"{v.mode} during takeoff: the pilot took over")
+            return None
+        if not climbing and self._start_mode in _NO_INFO:
+            self._start_mode = v.mode  # the first mode known on the ground
+        if not climbing and v.mode not in (*_NO_INFO, self._start_mode, TAKEOFF):
+            # On the ground, before the climb: a mode switch is the pilot's.
+            self._give_up(now_s, f"{v.mode} before takeoff: the pilot took over")
             return None
         if self.pending is not None:
             return None

@@ -17,6 +17,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState
 
 from companion.vehicle_link import VehicleLinkError
 from navcore.frame import CameraFrame
+from navcore.pose import Pose
 
 
 @dataclass
@@ -45,6 +46,7 @@ class FakeAutopilotLink:
         self.gone = False
         self.calls: list[tuple[float, str]] = []
         self.sent: list[tuple[float, float, float]] = []  # (monotonic, forward, yaw rate)
+        self.targets: list[tuple[float, float, float, float]] = []  # position setpoints, NED
         self.command_delay_s = 0.0  # how long each mode command waits for its ACK
         self.health_checks = 0
 
@@ -105,6 +107,19 @@ class FakeAutopilotLink:
         self.sent.append((time.monotonic(), forward_m_s, yaw_rate_rad_s))
         if self.gone:
             raise VehicleLinkError("send setpoint failed: Sending message failed")
+
+    async def set_position_ned(
+        self, north_m: float, east_m: float, down_m: float, yaw_deg: float
+    ) -> None:
+        self.targets.append((north_m, east_m, down_m, yaw_deg))
+        if self.gone:
+            raise VehicleLinkError("send target failed: Sending message failed")
+
+    def pose(self) -> Pose | None:
+        t = self.telemetry
+        if t.position_ned is None or t.yaw_deg is None:
+            return None
+        return Pose(*t.position_ned, t.yaw_deg)
 
     async def arm(self) -> None:
         await self._command("arm")
