@@ -9,8 +9,12 @@ goes through :meth:`Governor.review`, which answers a :class:`Verdict`:
   a finite number > 0 (``get_current_position`` takes none);
 - values beyond the limits are clamped (≤ 3 m a move, ≤ 180° a turn, ≤ 5 s a hover);
 - a move whose target leaves the geofence — a horizontal radius around the pose at the
-  session's start, and an altitude band around the start altitude above a hard floor —
-  is rejected, not shortened: the model learns why and chooses again;
+  session's start, and an altitude band around the start altitude within a hard floor
+  and ceiling (``min_altitude_m``, ``max_altitude_m``: absolute, so sessions one after
+  another cannot climb) — is rejected, not shortened: the model learns why and chooses
+  again;
+- a pose that is not finite (no position estimate: NaN) fails closed: every move and turn
+  is rejected, and ``pose_ok`` tells the session to end;
 - per session at most ``max_calls`` proposals and ``max_session_s`` seconds, and at most
   ``rate_calls`` proposals in any ``rate_window_s`` (a reply with fifty calls in it is
   cut short).
@@ -43,6 +47,7 @@ class GovernorLimits:
     altitude_below_m: float = 1.0  # band below the start altitude
     altitude_above_m: float = 2.0  # band above the start altitude
     min_altitude_m: float = 0.8  # hard floor above home, whatever the start altitude
+    max_altitude_m: float = 6.0  # hard ceiling above home, whatever the start altitude
     max_calls: int = 20  # proposals per session, rejected ones included
     max_session_s: float = 60.0
     rate_calls: int = 4
@@ -56,6 +61,12 @@ class GovernorLimits:
                 raise ValueError(f"{name} must be a finite number > 0")
         if self.max_calls < 1 or self.rate_calls < 1:
             raise ValueError("max_calls and rate_calls must be >= 1")
+        band = (self.altitude_below_m, self.altitude_above_m, self.min_altitude_m,
+                self.max_altitude_m)  # fmt: skip
+        if not all(math.isfinite(x) and x >= 0.0 for x in band):
+            raise ValueError("the altitude band and its floor and ceiling must be finite, >= 0")
+        if not self.min_altitude_m < self.max_altitude_m:
+            raise ValueError("min_altitude_m must be below max_altitude_m")
 
 
 @dataclass(frozen=True)
@@ -67,6 +78,7 @@ class Command:
     value: float | None
     target: Pose | None
     call_id: str = ""
+    deadline_s: float = math.inf  # the session's clock: the session's budget ends then
 
 
 @dataclass(frozen=True)
@@ -88,12 +100,12 @@ class Verdict:
         args = self.call.arguments
         try:
             args_text = args if isinstance(args, str) else json.dumps(args, allow_nan=True)
-        except (TypeError, ValueError):
-            args_text = repr(args)
+        except (TypeError, ValueError, RecursionError):
+            args_text = _text(args, 500)
         out: dict[str, Any] = {
-            "name": str(self.call.name)[:80],
+            "name": _text(self.call.name, 80),
             "arguments": args_text[:500],
-            "call_id": str(self.call.call_id)[:80],
+            "call_id": _text(self.call.call_id, 80),
             "verdict": "applied" if self.command else "rejected",
             "reason": self.reason,
         }
@@ -104,6 +116,18 @@ class Verdict:
                 out["target"] = [round(t.north_m, 3), round(t.east_m, 3),
                                  round(t.down_m, 3), round(t.yaw_deg, 2)]  # fmt: skip
         return out
+
+
+def _text(value: Any, limit: int) -> str:
+    """``value`` as text for the log, whatever it is (an int too long to print, too)."""
+    try:
+        return (value if isinstance(value, str) else repr(value))[:limit]
+    except Exception:  # noqa: BLE001 - anything the model sent must be loggable
+        return f"<{type(value).__name__} that cannot be printed>"
+
+
+def pose_finite(pose: Pose) -> bool:
+    return all(math.isfinite(x) for x in (pose.north_m, pose.east_m, pose.down_m, pose.yaw_deg))
 
 
 class ArgumentError(ValueError):
@@ -127,8 +151,10 @@ def decode_arguments(name: str, arguments: Any) -> float | None:
             return None
         try:
             arguments = json.loads(text, parse_constant=_no_constants)
-        except (json.JSONDecodeError, RecursionError) as exc:
-            raise ArgumentError(f"arguments are not valid JSON: {exc}") from None
+        except ArgumentError:
+            raise
+        except (ValueError, RecursionError) as exc:  # ValueError: a 5,000-digit integer too
+            raise ArgumentError(f"arguments are not valid JSON: {str(exc)[:120]}") from None
     if arguments is None and name == GET_POSITION:
         return None
     if not isinstance(arguments, dict):
@@ -199,9 +225,27 @@ class Governor:
             return "seconds"
         return None
 
+    @property
+    def deadline_s(self) -> float:
+        """When the session's time budget ends, on the session's clock."""
+        return self.started_s + self.limits.max_session_s
+
     def review(self, call: ToolCall, pose: Pose, now_s: float) -> Verdict:
         """Check one proposed call at pose ``pose`` and time ``now_s`` (s, the session's
         clock). Never raises on any reply content."""
+        try:
+            verdict = self._review(call, pose, now_s)
+        except Exception as exc:  # noqa: BLE001 - the contract: reply content never raises
+            return Verdict(call, None, f"rejected: the call cannot be read ({type(exc).__name__})")
+        if verdict.command is not None:
+            verdict = replace(verdict, command=replace(verdict.command, deadline_s=self.deadline_s))
+        return verdict
+
+    def pose_ok(self, pose: Pose) -> bool:
+        """Whether moves can be governed from ``pose`` (and the start): both finite."""
+        return pose_finite(pose) and pose_finite(self.start)
+
+    def _review(self, call: ToolCall, pose: Pose, now_s: float) -> Verdict:
         lim = self.limits
         spent = self.budget_spent(now_s)
         self.proposals += 1
@@ -233,6 +277,9 @@ class Governor:
             value = limit
         if name == HOVER:
             return Verdict(call, Command(name, value, None, call.call_id), reason)
+        if not self.pose_ok(pose):
+            return Verdict(call, None, "rejected: the drone's position or heading is unknown "
+                                       "(not a finite number)")  # fmt: skip
         if name in TURNS:
             target = replace(pose, yaw_deg=wrap_deg(pose.yaw_deg + TURNS[name] * value))
             return Verdict(call, Command(name, value, target, call.call_id), reason)
@@ -244,14 +291,16 @@ class Governor:
 
     def _outside(self, target: Pose) -> str:
         lim, s = self.limits, self.start
+        if not (pose_finite(target) and pose_finite(s)):
+            return "the drone's position is unknown (not a finite number)"
         d = math.hypot(target.north_m - s.north_m, target.east_m - s.east_m)
-        if d > lim.geofence_radius_m:
+        if not d <= lim.geofence_radius_m:  # written so that NaN is outside
             return (
                 f"the move would end {d:.1f} m from where the session started; the "
                 f"geofence allows {lim.geofence_radius_m:g} m"
             )
         low = max(lim.min_altitude_m, s.altitude_m - lim.altitude_below_m)
-        high = s.altitude_m + lim.altitude_above_m
+        high = min(lim.max_altitude_m, s.altitude_m + lim.altitude_above_m)
         if not low - 1e-9 <= target.altitude_m <= high + 1e-9:
             return (
                 f"the move would end at {target.altitude_m:.1f} m altitude; the allowed "

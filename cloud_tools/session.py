@@ -11,6 +11,12 @@ Every call goes through the :class:`~cloud_tools.governor.Governor`; a rejected 
 reason is the tool's result the model sees next. Every proposed, applied and rejected call
 is written to the call log as one JSON object.
 
+A reply is read at most ``max_calls_per_reply`` calls deep, and not past the session's
+call budget: the rest are counted (``skipped``), not reviewed, so no reply of any size
+holds up the event loop (the setpoint stream runs on it); the loop yields after every
+call. A pose that is not finite (no position estimate) ends the session as ``bad_pose``
+before any move: the governor cannot keep a geofence around NaN.
+
 When the endpoint is down, too slow, or answers garbage (no parseable reply, or only
 rejected calls round after round), the session does what the paper's ablation does: it
 hovers until ``fallback_hover_s`` have passed since the session began — waiting for the
@@ -22,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -89,7 +96,16 @@ class SessionParams:
     fallback_hover_s: float = 5.0
     max_failures: int = 2
     max_rejected_rounds: int = 3
+    max_calls_per_reply: int = 8  # calls read from one reply; the rest are skipped
     prompt: PromptBudget = field(default_factory=PromptBudget)
+
+    def __post_init__(self) -> None:
+        counts = ("max_rounds", "max_failures", "max_rejected_rounds", "max_calls_per_reply")
+        for name in counts:
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1")
+        if not (math.isfinite(self.fallback_hover_s) and self.fallback_hover_s >= 0.0):
+            raise ValueError("fallback_hover_s must be a finite number >= 0")
 
 
 @dataclass
@@ -97,7 +113,9 @@ class SessionReport:
     """How a session went. ``outcome``: done (the model called no tool), budget_calls,
     budget_seconds, budget_rounds, fallback_<reason> (endpoint trouble: hovered and
     resumed), fallback_rejected (only rejected calls), executor_error (the drone side
-    failed: no telemetry or camera), aborted (the executor ended it: the flight is over)."""
+    failed: no telemetry or camera), aborted (the executor ended it: the flight is over),
+    bad_pose (the pose is not finite: nothing was flown from it). ``skipped``: calls not
+    read (past the per-reply bound or the call budget)."""
 
     session: int
     trigger: str
@@ -106,6 +124,7 @@ class SessionReport:
     proposed: int = 0
     applied: int = 0
     rejected: int = 0
+    skipped: int = 0
     started_s: float = 0.0
     duration_s: float = 0.0
     fallback_hover_s: float = 0.0
@@ -157,6 +176,11 @@ class VlmSession:
             return report
         governor = Governor(p.limits, start, t0)
         self._emit(report, "session_start", trigger=trigger, pose=asdict(start))
+        if not governor.pose_ok(start):
+            log.error("VLM session %d: the start pose is not finite: ended", report.session)
+            report.outcome = "bad_pose"
+            self._emit(report, "session_end", outcome=report.outcome, duration_s=0.0)
+            return report
         try:
             report.outcome = await self._loop(report, governor)
         except Exception as exc:
@@ -172,7 +196,7 @@ class VlmSession:
             self._emit(report, "session_end", outcome=report.outcome or "cancelled",
                        duration_s=round(report.duration_s, 3), rounds=report.rounds,
                        applied=report.applied, rejected=report.rejected,
-                       prompt_tokens=report.usage.prompt_tokens,
+                       skipped=report.skipped, prompt_tokens=report.usage.prompt_tokens,
                        completion_tokens=report.usage.completion_tokens)  # fmt: skip
         return report
 
@@ -211,14 +235,31 @@ class VlmSession:
                 return "done"
             step = Step(jpeg, reply.text)
             any_applied = False
-            for call in reply.calls:
-                verdict, result = await self._one(report, governor, call)
+            calls = reply.calls[: p.max_calls_per_reply]
+            for k, call in enumerate(calls):
+                if governor.budget_spent(ex.now()) is not None:
+                    calls = calls[:k]
+                    break
+                pose = await ex.position()
+                if not governor.pose_ok(pose):
+                    log.error("VLM session %d: the pose is not finite: ended", report.session)
+                    self._emit(report, "bad_pose", pose=[str(x) for x in asdict(pose).values()])
+                    self._skip(report, len(reply.calls) - k)
+                    return "bad_pose"
+                verdict, result = await self._one(report, governor, call, pose)
                 any_applied |= verdict.applied
                 step.calls.append((call, result))
+                await asyncio.sleep(0)  # the setpoint stream's turn, whatever the reply
+            self._skip(report, len(reply.calls) - len(calls))
             history.append(step)
             rejected_rounds = 0 if any_applied else rejected_rounds + 1
             if rejected_rounds >= p.max_rejected_rounds:
                 return await self._fallback(report, governor, "rejected")
+
+    def _skip(self, report: SessionReport, count: int) -> None:
+        if count > 0:
+            report.skipped += count
+            self._emit(report, "skipped", calls=count)
 
     async def _ask(self, history: list[Step], jpeg: bytes, governor: Governor) -> VlmReply:
         assert self.endpoint is not None
@@ -235,10 +276,9 @@ class VlmSession:
             raise VlmError("timeout", "the session's time budget ran out waiting") from None
 
     async def _one(
-        self, report: SessionReport, governor: Governor, call: ToolCall
+        self, report: SessionReport, governor: Governor, call: ToolCall, pose: Pose
     ) -> tuple[Verdict, str]:
         ex = self.executor
-        pose = await ex.position()
         verdict = governor.review(call, pose, ex.now())
         record = verdict.record()
         report.proposed += 1
@@ -273,6 +313,6 @@ class VlmSession:
         hover = max(0.0, min(p.fallback_hover_s - elapsed, governor.time_left_s(ex.now())))
         self._emit(report, "fallback", reason=why, hover_s=round(hover, 3))
         if hover > 0.0:
-            await ex.execute(Command(HOVER, hover, None, "fallback"))
+            await ex.execute(Command(HOVER, hover, None, "fallback", governor.deadline_s))
         report.fallback_hover_s = hover
         return f"fallback_{why}"

@@ -31,6 +31,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -44,6 +45,10 @@ from navcore.pose import Pose, off_target, primitive_timeout_s
 
 log = logging.getLogger(__name__)
 NO_DEPTH_NOTE = "not checked for obstacles: no fresh depth from the edge"
+
+
+def _finite(pose: Pose) -> bool:
+    return all(math.isfinite(x) for x in (pose.north_m, pose.east_m, pose.down_m, pose.yaw_deg))
 
 
 class ExecutorError(RuntimeError):
@@ -76,11 +81,13 @@ class DepthSource(Protocol):
 
 
 class Primitive(Protocol):
-    """A governed command (``cloud_tools.governor.Command``), as far as flying it goes."""
+    """A governed command (``cloud_tools.governor.Command``), as far as flying it goes:
+    ``deadline_s`` (this executor's clock) is when the session's budget ends."""
 
     name: str
     value: float | None
     target: Pose | None
+    deadline_s: float
 
 
 @dataclass(frozen=True)
@@ -151,6 +158,8 @@ class CompanionVlmExecutor:
         pose = self.poses.pose()
         if pose is None:
             raise ExecutorError("no position or heading from telemetry")
+        if not _finite(pose):  # no estimate: NaN never reaches a target or a timeout
+            raise ExecutorError(f"position or heading not finite: {pose}")
         return pose
 
     async def hold(self) -> None:
@@ -160,28 +169,42 @@ class CompanionVlmExecutor:
         self.sink.hold_target(self._target)
 
     async def position(self) -> Pose:
-        return self._pose()
+        """The pose as telemetry has it, NaN included: the session's governor refuses to
+        move from a pose that is not finite, and ends the session."""
+        pose = self.poses.pose()
+        if pose is None:
+            raise ExecutorError("no position or heading from telemetry")
+        return pose
 
     async def execute(self, command: Primitive) -> str:
         q = self.params
         started = self.clock()
+        # Never past the session's budget, whatever the primitive's own timeout says.
+        budget = getattr(command, "deadline_s", math.inf) - started
         if command.target is None:  # hover: keep holding the last target
             if self._target is None:
                 await self.hold()
-            while self.clock() - started < (command.value or 0.0):
+            seconds = min(command.value or 0.0, budget)
+            if not math.isfinite(seconds):
+                raise ExecutorError(f"hover of {command.value!r} s cannot end")
+            while self.clock() - started < seconds:
                 self._check_authority()
-                await asyncio.sleep(min(q.poll_s, max(0.0, (command.value or 0.0)
-                                                      - (self.clock() - started))))  # fmt: skip
+                await asyncio.sleep(min(q.poll_s, max(0.0, seconds - (self.clock() - started))))
             return json.dumps({"status": "done", "seconds": round(self.clock() - started, 2)})
         self._check_authority()
         start = self._pose()
         target = command.target
+        if not _finite(target):
+            raise ExecutorError(f"target not finite: {target}")
+        timeout = min(primitive_timeout_s(start, target, q.speed_m_s, q.yaw_rate_deg_s,
+                                          q.timeout_margin_s), budget)  # fmt: skip
+        if not math.isfinite(timeout):  # a timeout that never fires is no timeout
+            raise ExecutorError(f"no finite timeout for {command.name}")
         self._target = target
         self.sink.hold_target(target)
-        timeout = primitive_timeout_s(start, target, q.speed_m_s, q.yaw_rate_deg_s,
-                                      q.timeout_margin_s)  # fmt: skip
         note: str | None = None
         stopped: dict[str, Any] | None = None
+        status = "stopped"
         while True:
             self._check_authority()
             pose = self._pose()
@@ -203,6 +226,8 @@ class CompanionVlmExecutor:
             if note is None and check.status in ("unseen", "no_depth"):
                 note = UNSEEN_NOTE if check.status == "unseen" else NO_DEPTH_NOTE
             await asyncio.sleep(q.poll_s)
+        if stopped is None and status == "timeout" and self.clock() - started >= budget:
+            status = "session_budget"  # the session's time ran out first
         result: dict[str, Any] = stopped or {"status": status}
         result.update(off_target_m=round(off_m, 2), off_heading_deg=round(off_deg, 1),
                       seconds=round(self.clock() - started, 2))  # fmt: skip

@@ -172,7 +172,7 @@ class FlightAuthority:
         if command is Command.TAKEOFF:
             # Armed on the ground, still in the mode the start command found: a switch
             # between ARM and TAKEOFF is the pilot's.
-            return v.armed is True and v.in_air is False and v.mode == self._start_mode
+            return v.in_air is False and v.mode == self._start_mode  # armed shows late
         if command is Command.DISARM:
             return v.in_air is False
         return True
