@@ -217,16 +217,14 @@ class VlmClient:
         return await self._client.chat.completions.create(**kwargs)
 
     def _read(self, response: Any, latency_s: float) -> VlmReply:
+        """The reply, checked: anything malformed is a VlmError("bad_reply"), so the
+        session takes its normal fallback."""
         try:
-            message = response.choices[0].message
-        except (AttributeError, IndexError, TypeError):
-            raise VlmError("bad_reply", "no choices in the answer") from None
-        text = message.content or ""
-        raw_calls = getattr(message, "tool_calls", None) or []
-        usage = Usage(
-            int(getattr(response.usage, "prompt_tokens", 0) or 0),
-            int(getattr(response.usage, "completion_tokens", 0) or 0),
-        )
+            message, text, usage, calls = _unpack(response)
+        except VlmError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - whatever the endpoint sent: a bad reply
+            raise VlmError("bad_reply", f"malformed answer ({type(exc).__name__})") from None
         self.calls += 1
         self.usage_total = Usage(
             self.usage_total.prompt_tokens + usage.prompt_tokens,
@@ -246,17 +244,52 @@ class VlmClient:
         )
         if self.text_mode:
             return VlmReply(parse_text_reply(text), text, "text", usage, latency_s)
-        calls = []
-        for k, tc in enumerate(raw_calls):
-            fn = getattr(tc, "function", None)
-            calls.append(
-                ToolCall(
-                    str(getattr(fn, "name", "") or ""),
-                    getattr(fn, "arguments", None),
-                    str(getattr(tc, "id", None) or f"call_{k}"),
-                )
-            )
         if not calls and _looks_like_text_call(text):
             # Some endpoints accept tools but answer with the call written out as text.
             return VlmReply(parse_text_reply(text), text, "tools", usage, latency_s)
         return VlmReply(calls, text, "tools", usage, latency_s)
+
+
+_MAX_TOKENS_COUNTED = 10**9  # a usage figure above this is not a count
+
+
+def _count(usage: Any, name: str) -> int:
+    value = getattr(usage, name, None) if usage is not None else None
+    if value is None:
+        return 0
+    counted = isinstance(value, int) and not isinstance(value, bool)
+    if not counted or not 0 <= value <= _MAX_TOKENS_COUNTED:
+        raise VlmError("bad_reply", f"usage.{name} is not a token count")
+    return value
+
+
+def _text_field(value: Any, what: str, limit: int) -> str:
+    if value is None:
+        return ""
+    if not isinstance(value, str):
+        raise VlmError("bad_reply", f"{what} is not text ({type(value).__name__})")
+    return value[:limit]
+
+
+def _unpack(response: Any) -> tuple[Any, str, Usage, list[ToolCall]]:
+    try:
+        message = response.choices[0].message
+    except (AttributeError, IndexError, TypeError, KeyError):
+        raise VlmError("bad_reply", "no choices in the answer") from None
+    text = _text_field(message.content, "content", 1_000_000)
+    raw_calls = getattr(message, "tool_calls", None) or []
+    if not isinstance(raw_calls, list | tuple):
+        raise VlmError("bad_reply", "tool_calls is not a list")
+    usage_obj = getattr(response, "usage", None)
+    usage = Usage(_count(usage_obj, "prompt_tokens"), _count(usage_obj, "completion_tokens"))
+    calls = []
+    for k, tc in enumerate(raw_calls):
+        fn = getattr(tc, "function", None)
+        calls.append(
+            ToolCall(
+                _text_field(getattr(fn, "name", None), "a tool call's name", 200),
+                getattr(fn, "arguments", None),  # raw: the governor checks it
+                _text_field(getattr(tc, "id", None), "a tool call's id", 200) or f"call_{k}",
+            )
+        )
+    return message, text, usage, calls

@@ -145,3 +145,55 @@ def test_configs_with_unknown_keys_are_refused(tmp_path):
 
 def test_jpeg_helper_makes_a_jpeg():
     assert JPEG[:2] == b"\xff\xd8"
+
+
+class FakeOpenAI:
+    """An endpoint that answers ``response`` (a plain object tree) to every request."""
+
+    def __init__(self, response):
+        from types import SimpleNamespace
+
+        async def create(**kwargs):
+            return response
+
+        self.chat = SimpleNamespace(completions=SimpleNamespace(create=create))
+
+
+def malformed(kind: str):
+    from types import SimpleNamespace as NS
+
+    fn = NS(name="move_forward", arguments='{"metres": 1}')
+    message = NS(content="", tool_calls=[NS(id="c1", function=fn)])
+    usage = NS(prompt_tokens=10, completion_tokens=5)
+    if kind == "usage_text":
+        usage = NS(prompt_tokens="many", completion_tokens=5)
+    elif kind == "usage_huge":
+        usage = NS(prompt_tokens=10**5000, completion_tokens=5)
+    elif kind == "content_list":
+        message = NS(content=[{"type": "text", "text": "hi"}], tool_calls=None)
+    elif kind == "content_number":
+        message = NS(content=42, tool_calls=None)
+    elif kind == "tool_calls_dict":
+        message = NS(content="", tool_calls={"a": 1})
+    elif kind == "name_not_text":
+        message = NS(content="", tool_calls=[NS(id=10**5000, function=NS(name=3, arguments=""))])
+    return NS(choices=[NS(message=message)], usage=usage)
+
+
+@pytest.mark.parametrize("kind", ["usage_text", "usage_huge", "content_list", "content_number",
+                                  "tool_calls_dict", "name_not_text"])  # fmt: skip
+async def test_issue27_defect_9_a_malformed_reply_is_a_vlm_error_and_the_session_falls_back(kind):
+    vlm = VlmClient(VlmConfig(mode="tools", retries=0), client=FakeOpenAI(malformed(kind)))
+    with pytest.raises(VlmError) as err:
+        await vlm.ask(lambda text_mode: [{"role": "user", "content": "go"}])
+    assert err.value.reason == "bad_reply"
+    drone = FakeDrone(DRIFTED)
+    report = await VlmSession(drone, vlm, SessionParams(fallback_hover_s=3.0)).run("x")
+    assert report.outcome == "fallback_bad_reply"
+    assert [c.name for c in drone.flown] == ["hover"] and report.fallback_hover_s == 3.0
+
+
+async def test_a_well_formed_fake_reply_is_read():
+    vlm = VlmClient(VlmConfig(mode="tools"), client=FakeOpenAI(malformed("none")))
+    reply = await vlm.ask(lambda text_mode: [{"role": "user", "content": "go"}])
+    assert [c.name for c in reply.calls] == ["move_forward"] and reply.usage.prompt_tokens == 10

@@ -149,3 +149,51 @@ async def test_stale_depth_is_no_stop_and_is_logged_once(caplog):
     assert first["status"] == again["status"] == "done"
     assert first["obstacle_check"] == "not checked for obstacles: no fresh depth from the edge"
     assert len(caplog.records) == 1 and "without the obstacle stop" in caplog.records[0].message
+
+
+@dataclass
+class TimedCmd:
+    name: str
+    value: float | None
+    target: Pose | None
+    deadline_s: float
+
+
+class SimClock:
+    """Advances ``poll_s`` at each read: the executor's waits pass in simulated time."""
+
+    def __init__(self, step_s: float = 0.01) -> None:
+        self.t, self.step_s = 0.0, step_s
+
+    def __call__(self) -> float:
+        self.t += self.step_s
+        return self.t
+
+
+@pytest.mark.parametrize("bad", [replace(START, yaw_deg=math.nan), replace(START, north_m=math.nan)])
+async def test_issue27_defect_3_a_nan_pose_refuses_the_move_and_never_hangs(bad):
+    import asyncio
+
+    v = Vehicle(bad, step_m=0.0)
+    ex = CompanionVlmExecutor(v, v, Camera(None), ExecutorParams(poll_s=0.001), clock=SimClock())
+    target = replace(START, north_m=2.0)
+    async with asyncio.timeout(5.0):  # the old executor waited for a NaN timeout forever
+        with pytest.raises(ExecutorError, match="not finite"):
+            await ex.execute(Cmd("move_forward", 2.0, target))
+        with pytest.raises(ExecutorError, match="not finite"):
+            await ex.hold()
+    assert v.targets == []  # nothing was streamed from a NaN pose
+    assert (await ex.position()) is bad  # the session's governor sees it and ends
+
+
+async def test_issue27_a_move_never_runs_past_the_sessions_budget():
+    v = Vehicle(START, step_m=0.0)  # the drone never gets there
+    clock = SimClock()
+    ex = CompanionVlmExecutor(v, v, Camera(None), ExecutorParams(poll_s=0.001), clock=clock)
+    target = replace(START, north_m=3.0)  # its own timeout: 3 / 0.8 + 4 = 7.75 s
+    result = json.loads(await ex.execute(TimedCmd("move_forward", 3.0, target, deadline_s=0.5)))
+    assert result["status"] == "session_budget"
+    assert 0.5 <= clock.t <= 0.6
+    clock.t = 0.0
+    result = json.loads(await ex.execute(TimedCmd("hover", 5.0, None, deadline_s=1.0)))
+    assert result["status"] == "done" and 1.0 <= clock.t <= 1.1

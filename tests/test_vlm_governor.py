@@ -173,3 +173,46 @@ def test_decode_arguments_returns_a_positive_finite_number_or_raises(args):
     except ArgumentError:
         return
     assert value is not None and math.isfinite(value) and value > 0
+
+
+def test_issue27_defect_3_a_nan_start_pose_rejects_every_move_and_turn():
+    for start in (Pose(math.nan, 0.0, -2.0, 0.0), Pose(0.0, 0.0, -2.0, math.nan)):
+        g = Governor(GovernorLimits(), start, started_s=0.0)
+        for name in ("move_forward", "move_up", "turn_left"):
+            arg = ARGUMENT[name]
+            v = g.review(ToolCall(name, {arg: 3.0}, "c"), start, 0.0)
+            assert v.command is None and "not a finite number" in v.reason, name
+    g = governor()  # a finite start, a NaN pose now: fail closed too
+    v = g.review(ToolCall("move_forward", {"metres": 2.0}, "c"),
+                 Pose(10.0, math.nan, -2.0, 90.0), 100.0)  # fmt: skip
+    assert v.command is None
+
+
+def test_issue27_defect_5_an_absolute_ceiling_whatever_the_start_altitude():
+    lim = GovernorLimits()  # ceiling 6 m above home by default
+    for start_alt, allowed in ((2.0, True), (4.0, True), (5.0, False), (6.0, False)):
+        start = Pose(0.0, 0.0, -start_alt, 0.0)
+        v = Governor(lim, start, 0.0).review(ToolCall("move_up", {"metres": 2.0}, "c"), start, 0.0)
+        assert (v.command is not None) is allowed, start_alt
+        if not allowed:
+            assert "allowed band" in v.reason and "to 6.0 m" in v.reason
+    with pytest.raises(ValueError, match="min_altitude_m must be below"):
+        GovernorLimits(min_altitude_m=5.0, max_altitude_m=4.0)
+
+
+@pytest.mark.parametrize(
+    "arguments",
+    ['{"metres": ' + "9" * 5000 + "}", {"metres": 10**5000}, {"metres": 1.0, 10**5000: 2}],
+)
+def test_issue27_defect_10_a_5000_digit_integer_is_rejected_and_logged(arguments):
+    v = governor().review(ToolCall("move_forward", arguments, 10**5000), START, 100.0)
+    assert v.command is None and v.reason.startswith("rejected")
+    record = v.record()
+    json.dumps(record)  # the call log can write it
+    assert len(record["arguments"]) <= 500 and len(record["call_id"]) <= 80
+
+
+def test_issue27_an_applied_call_carries_the_sessions_deadline():
+    v = governor(max_session_s=30.0).review(ToolCall("move_forward", {"metres": 1.0}, "c"),
+                                            START, 110.0)  # fmt: skip
+    assert v.command is not None and v.command.deadline_s == 130.0

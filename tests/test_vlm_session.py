@@ -117,3 +117,94 @@ async def test_the_call_budget_ends_a_session():
     params = SessionParams(limits=GovernorLimits(max_calls=3))
     report = await VlmSession(drone, standin(drone, world), params).run("x")
     assert report.outcome == "budget_calls" and report.proposed == 3
+
+
+class MovesEndpoint:
+    """Asks for ``calls`` forward moves per reply, for ever."""
+
+    def __init__(self, calls: int = 1) -> None:
+        self.calls, self.asked = calls, 0
+
+    async def ask(self, build):
+        from cloud_tools.client import VlmReply
+        from cloud_tools.tools import ToolCall
+
+        build(False)
+        self.asked += 1
+        return VlmReply([ToolCall("move_forward", {"metres": 3.0}, f"c{k}")
+                         for k in range(self.calls)], "", "tools")  # fmt: skip
+
+
+@pytest.mark.parametrize("bad", [Pose(math.nan, 0.0, -2.0, 0.0), Pose(0.0, 0.0, -2.0, math.nan)])
+async def test_issue27_defect_3_a_nan_start_pose_ends_the_session_before_any_move(bad):
+    drone = FakeDrone(bad)
+    records = []
+    report = await VlmSession(drone, MovesEndpoint(), sink=records.append).run("x")
+    assert report.outcome == "bad_pose" and report.applied == 0 and drone.flown == []
+    assert records[-1]["event"] == "session_end"
+
+
+async def test_issue27_defect_3_a_pose_that_turns_nan_mid_session_ends_it():
+    drone = FakeDrone(Pose(0.0, 0.0, -2.0, 0.0))
+    execute = drone.execute
+
+    async def execute_then_lose_the_estimate(command):
+        result = await execute(command)
+        drone.pose = Pose(math.nan, math.nan, -2.0, 0.0)
+        return result
+
+    drone.execute = execute_then_lose_the_estimate
+    report = await VlmSession(drone, MovesEndpoint()).run("x")
+    assert report.outcome == "bad_pose" and report.applied == 1 and len(drone.flown) == 1
+
+
+async def test_issue27_defect_4_a_reply_with_40000_calls_is_read_a_few_calls_deep():
+    import asyncio
+
+    drone = FakeDrone(Pose(0.0, 0.0, -2.0, 0.0))
+    records = []
+    turns = [0]
+
+    async def other_task():  # the setpoint stream, say: it must get its turns
+        while True:
+            turns[0] += 1
+            await asyncio.sleep(0)
+
+    other = asyncio.create_task(other_task())
+    session = VlmSession(drone, MovesEndpoint(calls=40_000), SessionParams(max_rounds=1),
+                         sink=records.append)  # fmt: skip
+    report = await session.run("x")
+    other.cancel()
+    limit = SessionParams().max_calls_per_reply
+    assert report.proposed <= limit and report.skipped == 40_000 - report.proposed
+    assert len(records) < 10 * limit  # counted, not each logged
+    assert turns[0] >= report.proposed  # the loop yielded after every call
+    assert {r["event"] for r in records} >= {"skipped", "session_end"}
+
+
+async def test_issue27_defect_4_calls_past_the_call_budget_are_counted_not_reviewed():
+    drone = FakeDrone(Pose(0.0, 0.0, -2.0, 0.0))
+    params = SessionParams(limits=GovernorLimits(max_calls=3, rate_calls=10))
+    report = await VlmSession(drone, MovesEndpoint(calls=6), params).run("x")
+    assert report.outcome == "budget_calls"
+    assert (report.proposed, report.skipped, report.rejected) == (3, 3, 0)
+
+
+async def test_issue27_defect_5_sessions_one_after_another_never_climb_past_the_ceiling():
+    from cloud_tools.client import VlmReply
+    from cloud_tools.tools import ToolCall
+
+    class UpOnce:
+        def __init__(self):
+            self.asked = 0
+
+        async def ask(self, build):
+            self.asked += 1
+            if self.asked == 1:
+                return VlmReply([ToolCall("move_up", {"metres": 2.0}, "u")], "", "tools")
+            return VlmReply([], "done", "tools")
+
+    drone = FakeDrone(Pose(0.0, 0.0, -2.0, 0.0))
+    for _ in range(5):
+        await VlmSession(drone, UpOnce()).run("x")
+    assert drone.pose.altitude_m == pytest.approx(6.0)  # the default ceiling; it was 12 m
