@@ -103,7 +103,9 @@ def _vlm_for_companion(args: argparse.Namespace) -> tuple[Any, Any]:
                            retry_backoff_s=vs.retry_backoff_s, max_tokens=vs.max_tokens,
                            temperature=vs.temperature)  # fmt: skip
         session = SessionParams(
-            limits=GovernorLimits(max_calls=vs.max_calls, max_session_s=vs.max_session_s),
+            limits=GovernorLimits(max_calls=vs.max_calls, max_session_s=vs.max_session_s,
+                                  min_altitude_m=vs.min_altitude_m,
+                                  max_altitude_m=vs.max_altitude_m),  # fmt: skip
             max_rounds=vs.max_rounds, fallback_hover_s=vs.fallback_hover_s,
         )  # fmt: skip
         invocation = vs.invocation()

@@ -9,13 +9,12 @@ companion reads the same variable for its ``edge_token``.
 from __future__ import annotations
 
 import ipaddress
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from runtime_kit.settings import SettingsError, load_layered
+from runtime_kit.settings import SettingsError, check_numbers, load_layered, setting
 
 ENV_PREFIX = "CODRONE_EDGE_"
 
@@ -23,58 +22,50 @@ ENV_PREFIX = "CODRONE_EDGE_"
 @dataclass(frozen=True)
 class EdgeSettings:
     host: str = "127.0.0.1"
-    port: int = 8600
+    port: int = setting(8600, ge=0, le=65535)
     token: str = ""  # bearer token; empty: no auth, allowed only on a loopback host
     # Models: NavNet weights ("" = the shipped grayscale file), depth backend spec
     # (standin[:FILE], hf:MODEL_OR_FOLDER, onnx:FILE.onnx), its input size (px).
     navnet_weights: str = ""
     depth_backend: str = "standin"
-    depth_input_size: int = 518
-    torch_threads: int = 1  # 1 on a shared CPU: oversubscribed threads spin (see docs)
-    load_timeout_s: float = 300.0
+    depth_input_size: int = setting(518, ge=1, le=8192)
+    # 1 on a shared CPU: oversubscribed threads spin (see docs)
+    torch_threads: int = setting(1, ge=1, le=1024)
+    load_timeout_s: float = setting(300.0, gt=0.0, le=86400.0)
     # Limits: request body (bytes), image sides (px), processing time per request (s).
-    max_body_bytes: int = 2_000_000
-    max_width_px: int = 2048
-    max_height_px: int = 2048
-    min_side_px: int = 16
-    request_timeout_s: float = 5.0
+    max_body_bytes: int = setting(2_000_000, ge=1, le=1_000_000_000)
+    max_width_px: int = setting(2048, ge=1, le=65535)
+    max_height_px: int = setting(2048, ge=1, le=65535)
+    min_side_px: int = setting(16, ge=1, le=65535)
+    request_timeout_s: float = setting(5.0, gt=0.0, le=3600.0)
     # Micro-batching: gather requests for up to batch_wait_ms or max_batch of them.
-    batch_wait_ms: float = 5.0
-    max_batch: int = 16
+    batch_wait_ms: float = setting(5.0, ge=0.0, le=1000.0)
+    max_batch: int = setting(16, ge=1, le=4096)
     # Per-drone DEGAGE / CAA memory: forgotten after this long (s); at most this many drones.
-    drone_state_ttl_s: float = 60.0
-    max_drones: int = 256
+    drone_state_ttl_s: float = setting(60.0, gt=0.0, le=86400.0)
+    max_drones: int = setting(256, ge=1, le=1_000_000)
     # Access log (edge.access_log): all | sampled (errors, other routes, 1 navigate success
     # in access_log_sample) | errors | off.
     access_log: str = "sampled"
-    access_log_sample: int = 1000
+    access_log_sample: int = setting(1000, ge=1, le=1_000_000_000)
     # Control (navcore.caa) and DEGAGE (navcore.degage) parameters; m, m/s, columns.
-    v_max_m_s: float = 2.0
-    alpha: float = 0.5
-    beta: float = 0.5
-    drone_width_cols: float = 20.0
-    t_low: float = 0.3
-    t_high: float = 0.7
-    d_low_m: float = 8.0
-    d_high_m: float = 3.5
+    v_max_m_s: float = setting(2.0, gt=0.0, le=50.0)
+    alpha: float = setting(0.5, ge=0.0, lt=1.0)
+    beta: float = setting(0.5, ge=0.0, lt=1.0)
+    drone_width_cols: float = setting(20.0, gt=0.0, le=100_000.0)
+    t_low: float = setting(0.3, ge=0.0, le=1.0)
+    t_high: float = setting(0.7, ge=0.0, le=1.0)
+    d_low_m: float = setting(8.0, gt=0.0, le=10_000.0)
+    d_high_m: float = setting(3.5, gt=0.0, le=10_000.0)
 
     def __post_init__(self) -> None:
-        positive = ("max_body_bytes", "max_width_px", "max_height_px", "min_side_px",
-                    "request_timeout_s", "max_batch", "drone_state_ttl_s", "max_drones",
-                    "v_max_m_s", "load_timeout_s", "torch_threads", "depth_input_size",
-                    "access_log_sample")  # fmt: skip
-        for name in positive:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise SettingsError(f"{name} must be a positive number, got {value!r}")
-        if not 0 <= self.port <= 65535:
-            raise SettingsError(f"port must be 0..65535, got {self.port}")
-        if not 0.0 <= self.batch_wait_ms <= 1000.0:
-            raise SettingsError(f"batch_wait_ms must be in [0, 1000], got {self.batch_wait_ms}")
+        check_numbers(self)  # finite and in its field's range, every number
         if self.access_log not in ("all", "sampled", "errors", "off"):
             raise SettingsError(
                 f"access_log must be all, sampled, errors or off, got {self.access_log!r}"
             )
+        if not self.t_low <= self.t_high or not self.d_high_m < self.d_low_m:
+            raise SettingsError("need t_low <= t_high and d_high_m < d_low_m")
         if not self.token and not _is_loopback(self.host):
             raise SettingsError(
                 f"host {self.host!r} is not loopback: set a bearer token (CODRONE_EDGE_TOKEN)"

@@ -4,18 +4,25 @@ Layers, later ones win: built-in defaults → a TOML file → ``<file>.d/*.toml`
 → ``<PREFIX><NAME>`` environment variables → command-line options. Unknown keys and values
 of the wrong type are errors that name the key and the layer they came from: a typo in a
 config file must not fly silently.
+
+One rule for every number: each int or float field declares its range with
+:func:`setting` (``x_s: float = setting(2.0, gt=0.0, le=60.0)``), and :func:`check_numbers`
+— called by every settings class's ``__post_init__`` and again by :func:`load_layered` on
+what it builds — refuses NaN, ±inf and anything out of range. A numeric field that
+declares no range is itself an error, so a new setting cannot forget its bound.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 from runtime_kit.errors import StartupError
 
@@ -24,6 +31,81 @@ T = TypeVar("T")
 
 class SettingsError(StartupError, ValueError):
     """A configuration value that cannot be used; the message says which and why."""
+
+
+RANGE = "codrone_range"  # the metadata key of a field's range
+
+
+@dataclass(frozen=True)
+class Range:
+    """Where a number may lie: ``ge`` / ``gt`` below, ``le`` / ``lt`` above (None: open)."""
+
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+
+    def holds(self, x: float) -> bool:
+        return math.isfinite(x) and not (
+            (self.ge is not None and not x >= self.ge)
+            or (self.gt is not None and not x > self.gt)
+            or (self.le is not None and not x <= self.le)
+            or (self.lt is not None and not x < self.lt)
+        )
+
+    def __str__(self) -> str:
+        low = high = ""
+        if self.ge is not None or self.gt is not None:
+            low = f"[{self.ge:g}" if self.ge is not None else f"({self.gt:g}"
+        if self.le is not None or self.lt is not None:
+            high = f"{self.le:g}]" if self.le is not None else f"{self.lt:g})"
+        if low and high:
+            return f"in {low}, {high}"
+        if low:
+            return f"{'>=' if low[0] == '[' else '>'} {low[1:]}"
+        if high:
+            return f"{'<=' if high[-1] == ']' else '<'} {high[:-1]}"
+        return "finite"
+
+
+def setting(
+    default: T,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+) -> T:
+    """A settings field with its default and range (a number's range is required)."""
+    bounds = Range(ge, gt, le, lt)
+    return cast(T, dataclasses.field(default=default, metadata={RANGE: bounds}))
+
+
+def _is_number_field(f: dataclasses.Field[Any]) -> bool:
+    return str(f.type) in ("int", "float") or f.type in (int, float)
+
+
+def check_numbers(obj: Any) -> None:
+    """Every int / float field of the settings dataclass ``obj``: finite, within the range
+    its field declares. Raises SettingsError naming the field (also for a numeric field
+    that declares no range: the class must say where its numbers may lie)."""
+    for f in fields(obj):
+        if not _is_number_field(f):
+            continue
+        bounds = f.metadata.get(RANGE)
+        if not isinstance(bounds, Range):
+            raise SettingsError(
+                f"{type(obj).__name__}.{f.name} declares no range: use runtime_kit.settings.setting"
+            )
+        value = getattr(obj, f.name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise SettingsError(f"{f.name} must be a number, got {value!r}")
+        try:
+            inside = bounds.holds(float(value))
+        except OverflowError:  # an int too large for a float is out of any range
+            inside = False
+        if not inside:
+            raise SettingsError(f"{f.name} must be a number {bounds}, got {value!r}")
 
 
 def _coerce(kind: str, name: str, value: Any, source: str) -> Any:
@@ -47,8 +129,8 @@ def _coerce(kind: str, name: str, value: Any, source: str) -> Any:
         if not isinstance(value, str):
             raise ValueError(value)
         return value
-    except (TypeError, ValueError):
-        raise SettingsError(f"{source}: {name} expects {kind}, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise SettingsError(f"{source}: {name} expects {kind}, got {str(value)[:40]!r}") from None
 
 
 def _apply(
@@ -134,7 +216,9 @@ def load_layered(
         given = {k: v for k, v in overrides.items() if v is not None}
         _apply(kinds, values, given, "command line", origins)
     try:
-        return dataclasses.replace(cls(), **values)  # type: ignore[type-var]
+        built = dataclasses.replace(cls(), **values)  # type: ignore[type-var]
+        check_numbers(built)  # the one rule for numbers, whatever the class checks itself
+        return built
     except (TypeError, ValueError) as exc:  # a range check: say where the value came from
         message = str(exc)
         named = sorted({src for n, src in origins.items() if re.search(rf"\b{n}\b", message)})
