@@ -91,9 +91,12 @@ class DecisionLoop:
         self._last_p: float | None = None
         self._flown_at = -math.inf  # wall time the last decision was submitted
         self._unlogged: set[asyncio.Future[float]] = set()  # decisions not yet in the log
-        # The newest occupancy grid received (from the edge) and its frame's capture time
-        # (wall clock): the VLM executor's obstacle stop reads it, also while paused.
-        self._occupancy: tuple[np.ndarray, float] | None = None
+        # The newest occupancy grid received (from the edge), its frame's age when it came
+        # (wall clock, the only clock the frame has) and the monotonic time it came: it
+        # ages on the monotonic clock from then, so a wall-clock step back never makes an
+        # old grid fresh. The VLM executor's obstacle stop reads it, also while paused.
+        self._occupancy: tuple[np.ndarray, float, float] | None = None
+        self.monotonic: Callable[[], float] = time.monotonic
 
     def start_navigation(self) -> None:
         self._state = ControlState()  # the filter starts from rest, like the drone
@@ -147,7 +150,8 @@ class DecisionLoop:
             if edge_decision is not None:
                 decision, source = edge_decision, "edge"
         if decision is not None and decision.occupancy is not None:
-            self._occupancy = (decision.occupancy, frame.t_capture_s)
+            age_s = max(0.0, time.time() - frame.t_capture_s)  # a clock step: never < 0
+            self._occupancy = (decision.occupancy, age_s, self.monotonic())
         if decision is None or not self.navigating or self.paused:
             return
         try:
@@ -179,8 +183,8 @@ class DecisionLoop:
         or None: what the VLM executor's obstacle stop checks primitives with."""
         if self._occupancy is None:
             return None
-        occupancy, t_capture_s = self._occupancy
-        return occupancy, time.time() - t_capture_s
+        occupancy, age_s, received_at = self._occupancy
+        return occupancy, age_s + max(0.0, self.monotonic() - received_at)
 
     async def flush_log(self) -> None:
         """Settle every decision still waiting for its first send (cancelled: not sent)

@@ -141,15 +141,16 @@ def parse_reply(
             raise TypeError(f"reply is {type(body).__name__}, not an object")
         s, p = float(body["s"]), float(body["p"])
         occ = body.get("occupancy")
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise OffloadError("bad_reply", f"missing s / p: {exc}") from None
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        # OverflowError: an integer too large for a float (a hostile edge's "s": 10**400).
+        raise OffloadError("bad_reply", f"missing s / p: {str(exc)[:80]}") from None
     if not (math.isfinite(s) and -1.0 <= s <= 1.0 and math.isfinite(p) and 0.0 <= p <= 1.0):
         raise OffloadError("bad_reply", f"s={s}, p={p} out of range")
     if not want_depth:
         return s, p, None
     try:
         grid = np.asarray(occ, dtype=np.float32)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise OffloadError("bad_reply", "occupancy is not a list of numbers") from None
     if grid.shape != (width,) or not np.all(np.isfinite(grid)) or grid.min() < 0 or grid.max() > 1:
         raise OffloadError("bad_reply", f"occupancy must be {width} values in [0, 1]")

@@ -77,3 +77,47 @@ def test_the_clearance_inverts_degages_risk_floor():
         assert occupancy_clearance_m(wall_at(metres), dg) == pytest.approx(metres, abs=1e-3)
     assert occupancy_clearance_m(0.0, dg) == dg.d_low_m
     assert occupancy_clearance_m(1.0, dg) == 0.0
+
+
+async def test_issue27_the_grid_ages_on_the_monotonic_clock_not_the_wall_clock(monkeypatch):
+    """A wall-clock step back (NTP) after a grid came must not make it fresh again."""
+    import asyncio
+    import time
+
+    from companion.decision_log import DecisionLog
+    from companion.decision_loop import DecisionLoop
+    from companion.setpoints import SetpointStreamer
+    from companion.vlm_executor import CompanionVlmExecutor
+    from navcore.caa import ControlParams
+    from navcore.decision import NavDecision
+    from navcore.frame import CameraFrame
+    from runtime_kit.notify import ServiceNotifier
+    from tests.test_setpoints import RecordingSink, fly_while_fresh
+
+    occ = grid(slice(90, 110), 0.9)
+
+    class Camera:
+        def latest(self):
+            return CameraFrame(1, time.time(), np.zeros((8, W, 3), np.uint8))
+
+    class Policy:
+        name = "with-depth"
+
+        def decide(self, frame):
+            return NavDecision(0.0, 0.1, occ)
+
+    streamer = SetpointStreamer(RecordingSink(), 30.0, fly_while_fresh(0.3))
+    loop = DecisionLoop(Camera(), Policy(), streamer, ControlParams(), 10.0, 0.5,
+                        DecisionLog(None), ServiceNotifier())  # fmt: skip
+    mono = [1000.0]
+    loop.monotonic = lambda: mono[0]
+    await loop._tick(asyncio.get_running_loop())
+    assert loop.latest_occupancy() is not None
+    executor = CompanionVlmExecutor(streamer, None, None, depth=loop)
+    assert executor._fresh_occupancy() is not None  # fresh now
+    mono[0] += 2.0  # two seconds later, and the wall clock stepped back an hour meanwhile
+    wall = time.time() - 3600.0
+    monkeypatch.setattr(time, "time", lambda: wall)
+    latest = loop.latest_occupancy()
+    assert latest is not None and latest[1] == pytest.approx(2.0, abs=0.2)
+    assert executor._fresh_occupancy() is None  # too old for the obstacle stop

@@ -234,3 +234,24 @@ async def test_a_late_edge_reply_is_flown_and_the_scheduler_logs_its_action(aioh
     assert rows[-1]["bandwidth_mbit_s"] is not None and rows[-1]["s"] == 0.3
     gaps = [b["frame_t_s"] - a["frame_t_s"] for a, b in zip(rows, rows[1:], strict=False)]
     assert min(gaps) >= 0.15  # one inference in flight: no frame captured meanwhile
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [{"s": 10**400, "p": 0.1}, {"s": 0.0, "p": -(10**400)},
+     {"s": 0.0, "p": 0.1, "occupancy": [10**400] * 64}],
+)  # fmt: skip
+async def test_issue27_a_huge_integer_in_the_edges_reply_is_a_bad_reply(aiohttp_server, payload):
+    async def handler(request):
+        return web.json_response(payload)
+
+    app = web.Application()
+    app.router.add_post("/v1/navigate", handler)
+    server = await aiohttp_server(app)
+    client = await started(EdgeClient(str(server.make_url("/"))))
+    try:
+        with pytest.raises(OffloadError) as err:  # not an OverflowError out of the client
+            await client.navigate(frame(), DEPTH, deadline_s=1.0)
+        assert err.value.reason == "bad_reply"
+    finally:
+        await client.close()
