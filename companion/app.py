@@ -116,7 +116,11 @@ class CompanionApp:
         self.authority = FlightAuthority(
             AuthorityLimits(stale_zero_s=settings.stale_zero_s, stale_hold_s=settings.stale_hold_s)
         )
-        self.streamer = SetpointStreamer(self.link, settings.setpoint_hz, self.authority.stream)
+        # The stream asks the driver (built below): the machine's choice, with the mode
+        # telemetry reports at that tick.
+        self.streamer = SetpointStreamer(
+            self.link, settings.setpoint_hz, lambda age, now: self.driver.stream_choice(age, now)
+        )
         control = ControlParams(
             v_max_m_s=settings.v_max_m_s,
             alpha=settings.alpha,

@@ -32,6 +32,7 @@ from navcore.authority import (
     Command,
     FlightAuthority,
     State,
+    Stream,
     VehicleView,
 )
 from runtime_kit.notify import ServiceNotifier
@@ -113,6 +114,11 @@ class AuthorityDriver:
         mode = getattr(t.flight_mode, "name", None if t.flight_mode is None else str(t.flight_mode))
         known = t.armed is not None and t.landed_state is not None
         return VehicleView(self._ready and known, t.armed, t.in_air if known else None, mode)
+
+    def stream_choice(self, decision_age_s: float, now_s: float) -> Stream:
+        """The setpoint stream's choice: the machine's, with the mode reported now, so a
+        pilot's switch stops decisions and targets on the next stream tick."""
+        return self.machine.stream(decision_age_s, now_s, self.view().mode)
 
     def _heard(self) -> bool:
         # MAVSDK's "disconnected" comes from HEARTBEAT alone (1 Hz): on a lossy link it

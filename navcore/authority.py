@@ -140,10 +140,14 @@ class FlightAuthority:
         self._offboard_is_stale = True
 
     # -- queries ------------------------------------------------------------------------
-    def stream(self, decision_age_s: float, now_s: float) -> Stream:
-        """What the setpoint stream sends now. Pure and cheap: called every stream tick."""
+    def stream(self, decision_age_s: float, now_s: float, mode: str | None = None) -> Stream:
+        """What the setpoint stream sends now. Pure and cheap: called every stream tick.
+        ``mode``: the vehicle's mode as reported now, where known; a mode other than
+        OFFBOARD streams zero at once, before the next ``step`` hands over."""
         if self.state in (State.LINK_LOST, State.DONE):
             return Stream.NONE
+        if mode not in _NO_INFO and mode != OFFBOARD:
+            return Stream.ZERO
         if self.state in FLOWN and self._age(decision_age_s, now_s) <= self.limits.stale_zero_s:
             return Stream.DECISIONS
         return Stream.ZERO
