@@ -186,8 +186,11 @@ class FlightAuthority:
         (the command is not sent). Returns whether to send."""
         if self.permits(command, v):
             return True
-        if command is self.pending and self.state in OWNED and v.link_up and not (
-            v.mode in _NO_INFO or self._mode_is_ours(v.mode)
+        if (
+            command is self.pending
+            and self.state in OWNED
+            and v.link_up
+            and not (v.mode in _NO_INFO or self._mode_is_ours(v.mode))
         ):
             was_landing = self.state is State.LANDING
             self._give_up(now_s, f"{v.mode} before {command.value} was sent: handing over")

@@ -22,7 +22,7 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, TypeVar, cast
+from typing import Any, TypeVar
 
 from runtime_kit.errors import StartupError
 
@@ -78,7 +78,7 @@ def setting(
 ) -> T:
     """A settings field with its default and range (a number's range is required)."""
     bounds = Range(ge, gt, le, lt)
-    return cast(T, dataclasses.field(default=default, metadata={RANGE: bounds}))
+    return dataclasses.field(default=default, metadata={RANGE: bounds})
 
 
 def _is_number_field(f: dataclasses.Field[Any]) -> bool:

@@ -170,7 +170,8 @@ class SimClock:
         return self.t
 
 
-@pytest.mark.parametrize("bad", [replace(START, yaw_deg=math.nan), replace(START, north_m=math.nan)])
+@pytest.mark.parametrize("bad", [replace(START, yaw_deg=math.nan),
+                                 replace(START, north_m=math.nan)])  # fmt: skip
 async def test_issue27_defect_3_a_nan_pose_refuses_the_move_and_never_hangs(bad):
     import asyncio
 
