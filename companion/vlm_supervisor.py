@@ -8,8 +8,8 @@ computed, not flown), the executor holds the current position through the setpoi
 stream, and the session (given by the command line, which owns the cloud module: the
 companion never imports it) runs. However it ends — no call, a budget, endpoint trouble,
 or authority lost to the pilot or a failsafe (the driver's ``on_authority_lost`` cancels
-the session at once, also while it waits for the cloud) — the target is released, the decision loop
-flies again from rest, and the strategy's cooldown starts.
+the session at once, also while it waits for the cloud) — the target is released, the
+decision loop flies again from rest, and the strategy's cooldown starts.
 """
 
 from __future__ import annotations
