@@ -116,7 +116,11 @@ class CompanionApp:
         self.authority = FlightAuthority(
             AuthorityLimits(stale_zero_s=settings.stale_zero_s, stale_hold_s=settings.stale_hold_s)
         )
-        self.streamer = SetpointStreamer(self.link, settings.setpoint_hz, self.authority.stream)
+        # The stream asks the driver (built below): the machine's choice, with the mode
+        # telemetry reports at that tick.
+        self.streamer = SetpointStreamer(
+            self.link, settings.setpoint_hz, lambda age, now: self.driver.stream_choice(age, now)
+        )
         control = ControlParams(
             v_max_m_s=settings.v_max_m_s,
             alpha=settings.alpha,
@@ -159,6 +163,7 @@ class CompanionApp:
             self.vlm = VlmSupervisor(InvocationStrategy(invocation), vlm(executor), executor,
                                      self.loop, self.authority, self.link)  # fmt: skip
             self.loop.on_flown = self.vlm.on_flown
+            self.driver.on_authority_lost.append(self.vlm.authority_lost)
         self.stop_requested = asyncio.Event()
         self.log_limiter = RepeatLimiter(window_s=10.0)
         self._tasks: list[asyncio.Task[None]] = []
