@@ -61,6 +61,9 @@ class PilotMove:
 
 
 class StandinPilot(Protocol):
+    """A pilot reads the calls so far and their results. One that also has
+    ``decide_request(messages)`` is given the whole request instead (images included)."""
+
     def decide(self, history: list[PastCall]) -> PilotMove: ...
 
 
@@ -143,7 +146,8 @@ class StandinBrain:
         self.injected: dict[str, int] = {}
 
     def answer(self, messages: list[dict[str, Any]]) -> tuple[PilotMove, Usage]:
-        move = self.pilot.decide(read_history(messages))
+        whole = getattr(self.pilot, "decide_request", None)
+        move = whole(messages) if callable(whole) else self.pilot.decide(read_history(messages))
         if move.name is not None:
             move, kind = self.errors.corrupt(move, self.rng)
             if kind:
