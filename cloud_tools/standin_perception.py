@@ -187,8 +187,11 @@ class PerceptionPilot:
         backed = sum(1 for _, cs in earlier for c in cs
                      if c.name == "move_backward" and _applied(c))  # fmt: skip
         if not scene.has_road and scene.near_fill > 0.6 and backed < 2:
-            return PilotMove("move_backward", {"metres": q.back_off_m},
-                             "An obstacle fills the view close ahead: backing off to see.")
+            return PilotMove(
+                "move_backward",
+                {"metres": q.back_off_m},
+                "An obstacle fills the view close ahead: backing off to see.",
+            )
         if not scene.has_road:
             return self._search(scene, earlier)
         assert scene.road_dir_deg is not None and scene.road_centre_m is not None
@@ -248,8 +251,11 @@ class PerceptionPilot:
             step = round(min(need, q.max_step_m), 1)
             if scene.lane_free(0.0, min(step + 1.0, q.look_ahead_m), q.clearance_m) is False:
                 return None
-            return PilotMove("move_forward", {"metres": step},
-                             "Beside the obstacle, the way ahead clear: flying past it.")
+            return PilotMove(
+                "move_forward",
+                {"metres": step},
+                "Beside the obstacle, the way ahead clear: flying past it.",
+            )
         return None
 
     def _side_step(self, scene: Scene, backed: int) -> PilotMove:
@@ -271,8 +277,11 @@ class PerceptionPilot:
             return _side(lane, step, q.max_step_m,
                          "The road ahead is blocked: moving to the free side.")  # fmt: skip
         if block < 4.0 and backed < 1:
-            return PilotMove("move_backward", {"metres": q.back_off_m},
-                             "Blocked close ahead, no way round in view: backing off to see.")
+            return PilotMove(
+                "move_backward",
+                {"metres": q.back_off_m},
+                "Blocked close ahead, no way round in view: backing off to see.",
+            )
         return PilotMove(None, {}, "The road ahead is shut across its width: no way round.")
 
 

@@ -184,14 +184,15 @@ def _road(lab: np.ndarray, dist: np.ndarray, ray: np.ndarray, q: VisionParams
         return None, None, None, left_share
     both = [b - a for _, a, b in spans if a is not None and b is not None]
     width = float(np.median(both)) if len(both) >= 3 else q.default_width_m
-    xs, ys = [], []
+    centres: list[tuple[float, float]] = []
     for x, a, b in spans:
         if a is not None and b is not None:
-            xs.append(x), ys.append((a + b) / 2.0)
+            centres.append((x, (a + b) / 2.0))
         elif a is not None:
-            xs.append(x), ys.append(a + width / 2.0)
+            centres.append((x, a + width / 2.0))
         elif b is not None:
-            xs.append(x), ys.append(b - width / 2.0)
+            centres.append((x, b - width / 2.0))
+    xs, ys = [c[0] for c in centres], [c[1] for c in centres]
     if len(xs) < q.min_road_rows:
         return None, None, width, left_share
     k, y0 = np.polyfit(np.asarray(xs), np.asarray(ys), 1)
