@@ -1,9 +1,11 @@
 """The VLM stand-in: an endpoint that speaks the OpenAI chat-completions protocol, for SITL
 and CI. It is not a vision-language model and says so in every answer's ``model`` field.
 
-Its pilot (given by the caller: the lab's map pilot knows the world's road and obstacles —
-privileged) does not know the drone's state: it reads the conversation like a model
-would, calls ``get_current_position`` and acts on the tool results. Around the pilot:
+Its pilot is given by the caller: the perception pilot
+(:mod:`cloud_tools.standin_perception`) reads only the request — the images and the tool
+results — and decides with classical vision; the lab's map pilot knows the world's road
+and obstacles (privileged: the upper bound). Neither knows the drone's state: they read
+the conversation like a model would. Around the pilot:
 
 - a modelled latency per call (:class:`StandinLatency`, default 2.5 s);
 - an error mode (:class:`StandinErrors`) that, at a set rate and seeded, sends wrong
@@ -299,6 +301,7 @@ def standin_app(
     async def health(request: web.Request) -> web.Response:
         brain = request.app[BRAIN]
         return web.json_response({"status": "ok", "standin": True, "mode": mode,
+                                  "pilot": str(getattr(pilot, "name", type(pilot).__name__)),
                                   "injected_errors": brain.injected})  # fmt: skip
 
     app.router.add_get("/health", health)
