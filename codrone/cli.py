@@ -10,7 +10,7 @@ codrone bench flight  simulated-time flight speed-ups, before vs after in one ru
 codrone bench edge  N simulated drones against a local edge: throughput, latency, batching
 codrone train       make the navigation dataset, train NavNet, evaluate it offline
 codrone eval        closed-loop flights in simulated time; `eval paper`: the paper's evaluation
-codrone vlm-standin the VLM stand-in endpoint (a map pilot, not a VLM) for SITL and CI
+codrone vlm-standin the VLM stand-in endpoint (a perception or map pilot, not a VLM) for SITL and CI
 """
 
 from __future__ import annotations
@@ -209,7 +209,7 @@ def _add_demo(sub: argparse._SubParsersAction, selected: str | None) -> None:
 
 
 def _add_vlm_standin(sub: argparse._SubParsersAction, selected: str | None) -> None:
-    p = sub.add_parser("vlm-standin", help="the VLM stand-in endpoint (privileged map pilot)")
+    p = sub.add_parser("vlm-standin", help="the VLM stand-in endpoint (perception or map pilot)")
     if _wanted("vlm-standin", selected):
         from codrone.vlm.standin_cli import add_standin_arguments, run_standin_cli
 

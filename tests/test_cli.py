@@ -91,3 +91,17 @@ def test_a_missing_module_of_the_project_itself_is_not_blamed_on_an_extra():
     assert missing_extra_message("sitl", ModuleNotFoundError(name="pybullet")).endswith(
         "pip install 'codrone[sim]'"
     )
+
+
+def test_the_stand_in_pilot_is_perception_unless_the_map_is_asked_for():
+    from codrone.cli import build_parser
+
+    standin = build_parser("vlm-standin")
+    assert standin.parse_args(["vlm-standin"]).pilot == "perception"
+    assert standin.parse_args(["vlm-standin", "--pilot", "map"]).pilot == "map"
+    with pytest.raises(SystemExit):
+        standin.parse_args(["vlm-standin", "--pilot", "oracle"])
+    flights = build_parser("eval").parse_args(["eval", "flights", "--vlm", "none", "standin"])
+    assert flights.vlm_pilot == "perception"
+    flights = build_parser("eval").parse_args(["eval", "flights", "--vlm-pilot", "map"])
+    assert flights.vlm_pilot == "map"

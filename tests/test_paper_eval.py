@@ -347,3 +347,27 @@ def test_vlm_stall_false_flies_only_the_papers_two_triggers(monkeypatch):
                      (*base, ("vlm_stall", "no")))  # fmt: skip
     with pytest.raises(ValueError, match="vlm_stall must be true or false"):
         fly_spec(bad.to_dict())
+
+
+def test_vlm_pilot_picks_the_stand_ins_pilot(monkeypatch):
+    import codrone.sim.vlm
+    from codrone.paper_eval.flight import fly_spec
+
+    built = []
+    monkeypatch.setattr(
+        codrone.sim.vlm,
+        "sim_vlm_named",
+        lambda mode, world, seed=None, params=None: built.append(params),
+    )
+    base = (("scheduler", "a2c"), ("vlm", "standin"))
+    for pilot in ("map", "perception"):
+        spec = FlightSpec("c", "navnet", "medium", 4000, 2.0, 0.5, 10.0, "bw4",
+                          (*base, ("vlm_pilot", pilot)))  # fmt: skip
+        fly_spec(spec.to_dict())
+    assert [p.pilot for p in built] == ["map", "perception"]
+    assert all(p.invocation.stalled_enabled for p in built)
+    assert codrone.sim.vlm.SimVlmParams().pilot == "perception"  # CoDrone's default
+    bad = FlightSpec("c", "navnet", "medium", 4000, 2.0, 0.5, 10.0, "bw4",
+                     (*base, ("vlm_pilot", "oracle")))  # fmt: skip
+    with pytest.raises(ValueError, match="vlm_pilot must be one of"):
+        fly_spec(bad.to_dict())

@@ -28,10 +28,11 @@ class StopBeforeObstacles:
         return NavDecision(0.0, 1.0 if ahead < 4.0 else 0.0)
 
 
-@pytest.mark.parametrize("mode", ["standin", "none"])
-def test_a_blocked_road_with_and_without_the_vlm(mode):
+@pytest.mark.parametrize(("mode", "pilot"), [("standin", "perception"), ("standin", "map"),
+                                             ("none", "perception")])  # fmt: skip
+def test_a_blocked_road_with_and_without_the_vlm(mode, pilot):
     world = straight_world(120.0, obstacles=(BLOCK,))
-    vlm = SimVlm(world, mode, SimVlmParams(), seed=1)
+    vlm = SimVlm(world, mode, SimVlmParams(pilot=pilot), seed=1)
     try:
         record = fly(world, StopBeforeObstacles(), ControlParams(v_max_m_s=1.5),
                      time_limit_s=75.0, vlm=vlm)  # fmt: skip
@@ -60,6 +61,8 @@ def test_the_module_by_name_for_the_papers_evaluator():
         vlm.close()
     with pytest.raises(ValueError):
         sim_vlm_named("gpt", world)
+    with pytest.raises(ValueError, match="pilot must be one of"):
+        sim_vlm_named("standin", world, params=SimVlmParams(pilot="oracle"))
 
 
 def test_scheduled_flights_fly_the_vlm_module_too(tmp_path):

@@ -27,8 +27,8 @@ from cloud_tools.standin import (
 from cloud_tools.standin_perception import PerceptionPilot, read_rounds
 from cloud_tools.standin_vision import FAR_M, analyse
 from cloud_tools.tools import ToolCall
-from codrone.sim_flight import take_off
-from codrone.sim_vlm import SimExecutor, SimVlmParams
+from codrone.sim.flight import take_off
+from codrone.sim.vlm import SimExecutor, SimVlmParams
 from sitl_bridge.road import Road
 from sitl_bridge.sim import SimCore
 from sitl_bridge.vehicle import VehicleState
@@ -169,3 +169,26 @@ def test_a_session_takes_the_drone_round_a_dead_end_in_a_few_calls() -> None:
     assert end.s_m > DEAD_END_M + 3.0  # past both walls of the cluster
     assert -3.3 < end.lateral_m < -1.2  # through the gap on the left, still on the road
     assert report.duration_s < 30.0
+
+
+async def test_the_endpoint_over_http_answers_from_the_image_and_names_its_pilot() -> None:
+    import aiohttp
+
+    from cloud_tools.client import VlmClient, VlmConfig
+    from cloud_tools.standin import serve, standin_app
+
+    rgb = frames()[(DEAD_END_M - 2.5, 0.0, 0.0)]
+    app = standin_app(PerceptionPilot(), "tools", StandinLatency(0.0, 0.0))
+    async with serve(app, "127.0.0.1", 0) as port:
+        vlm = VlmClient(VlmConfig(base_url=f"http://127.0.0.1:{port}/v1", timeout_s=5.0))
+        try:
+            reply = await vlm.ask(lambda text_mode: build_messages([], encode_jpeg(rgb), text_mode))
+        finally:
+            await vlm.close()
+        async with (
+            aiohttp.ClientSession() as http,
+            http.get(f"http://127.0.0.1:{port}/health") as r,
+        ):
+            health = await r.json()
+    assert [c.name for c in reply.calls] == ["move_left"]
+    assert health["pilot"].startswith("perception-pilot (stand-in")

@@ -5,7 +5,8 @@ Parts, in start order (each a ``codrone`` subcommand with its log in the output 
 1. the SITL bridge (``codrone sitl``): world, vehicle, camera, the PX4 stand-in;
 2. the edge (``codrone edge --depth standin``): NavNet + the stand-in depth network (a
    stand-in for Depth Anything V2) + DEGAGE + CAA — unless ``--no-edge``;
-3. the VLM stand-in endpoint (``codrone vlm-standin``: a map pilot, not a VLM) — unless
+3. the VLM stand-in endpoint (``codrone vlm-standin --pilot perception``: classical vision on
+   the images it is sent, not a VLM) — unless
    ``--no-vlm``;
 4. the companion (``codrone companion --autostart``), once the others are ready: onboard
    NavNet, the scheduler choosing ⟨l, o, c⟩ per decision, its edge link shaped by a
@@ -180,7 +181,8 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     if use_vlm:
         vlm_port = free_port(socket.SOCK_STREAM)
         vlm = Part("VLM stand-in", [
-            "vlm-standin", "--seed", str(args.seed), "--difficulty", args.difficulty,
+            "vlm-standin", "--pilot", "perception", "--seed", str(args.seed),
+            "--difficulty", args.difficulty,
             "--port", str(vlm_port), "--latency", str(getattr(args, "vlm_latency", 2.5)),
             "--jitter", str(0.2 * getattr(args, "vlm_latency", 2.5)), *world],
             out / "vlm.log", ready=http_ok(f"http://127.0.0.1:{vlm_port}/health"))  # fmt: skip

@@ -5,7 +5,7 @@ A method is flown only when every part it names exists: its policy is in
 a parameter of :func:`codrone.sim.flight.fly`, or, when the lab has
 :func:`codrone.sim.flight.fly_scheduled`, one of the scheduled route's keywords
 (``scheduler``, ``trace``, ``rtt_ms``, ``profile``, ``edge_profile``, ``deadline_ms``,
-``vlm``, ``vlm_stall``: :data:`SCHEDULED_KEYWORDS`) — its
+``vlm``, ``vlm_stall``, ``vlm_pilot``: :data:`SCHEDULED_KEYWORDS`) — its
 scheduler is one :func:`navcore.scheduler.make_scheduler` knows, and its world kind is one
 that :func:`sitl_bridge.world.generate_world` knows. A method that needs a value built
 first (an object, not a name) gets one entry in :data:`OPTION_BUILDERS`.
@@ -26,10 +26,11 @@ ABSENT_VALUES = ("none", "", None)
 PROVIDED_BY = {"scheduler": "the A2C scheduler", "trace": "the latency model and traces",
                "rtt_ms": "the latency model", "profile": "the latency model",
                "edge_profile": "the latency model", "deadline_ms": "the latency model",
-               "vlm": "the VLM module", "vlm_stall": "the VLM module"}  # fmt: skip
+               "vlm": "the VLM module", "vlm_stall": "the VLM module",
+               "vlm_pilot": "the VLM module"}  # fmt: skip
 # Keywords the scheduled route reads (the rest of a spec's keywords go to fly()).
 SCHEDULED_KEYWORDS = ("scheduler", "trace", "rtt_ms", "profile", "edge_profile", "deadline_ms",
-                      "vlm", "vlm_stall")  # fmt: skip
+                      "vlm", "vlm_stall", "vlm_pilot")  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -64,18 +64,23 @@ def _policy(spec: FlightSpec, world: Any) -> Any:
 
 
 def _vlm_params(kw: dict[str, Any]) -> Any:
-    """The VLM module's parameters: its defaults (``codrone.sim.vlm.SimVlmParams``, our
-    ``stalled`` trigger on beside the paper's two), or, with ``vlm_stall = false``, only
-    the paper's triggers (``collision_swing``, ``depth_blocked``)."""
-    if "vlm_stall" not in kw:
+    """The VLM module's parameters: its defaults (``codrone.sim.vlm.SimVlmParams``: our
+    ``stalled`` trigger on beside the paper's two, the stand-in's perception pilot); with
+    ``vlm_stall = false`` only the paper's triggers (``collision_swing``,
+    ``depth_blocked``); with ``vlm_pilot = "map"`` the stand-in's map pilot (privileged:
+    a pilot with a perfect map, the upper bound)."""
+    if "vlm_stall" not in kw and "vlm_pilot" not in kw:
         return None
-    stall = kw["vlm_stall"]
+    stall = kw.get("vlm_stall", True)
     if not isinstance(stall, bool):
         raise ValueError(f"vlm_stall must be true or false, not {stall!r}")
-    from codrone.sim.vlm import SimVlmParams
+    from codrone.sim.vlm import STANDIN_PILOTS, SimVlmParams
     from navcore.invocation import InvocationParams
 
-    return SimVlmParams(invocation=InvocationParams(stalled_enabled=stall))
+    pilot = kw.get("vlm_pilot", "perception")
+    if pilot not in STANDIN_PILOTS:
+        raise ValueError(f"vlm_pilot must be one of {STANDIN_PILOTS}, not {pilot!r}")
+    return SimVlmParams(invocation=InvocationParams(stalled_enabled=stall), pilot=pilot)
 
 
 def _stats(values: list[float]) -> dict[str, float]:

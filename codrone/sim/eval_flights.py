@@ -54,7 +54,14 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--latency-ms", type=float, default=0.0, help="per-decision latency, ms")
     p.add_argument("--vlm", nargs="+", choices=("off", "none", "standin"), default=["off"],
                    help="VLM module: off; none (the ablation: trigger, hover, resume); "
-                        "standin (the VLM stand-in: a privileged map pilot)")  # fmt: skip
+                        "standin (the VLM stand-in, its pilot from --vlm-pilot)")  # fmt: skip
+    p.add_argument(
+        "--vlm-pilot",
+        choices=("perception", "map"),
+        default="perception",
+        help="the stand-in's pilot: perception (the images and tool results only) or map "
+        "(privileged: a pilot with a perfect map, the upper bound)",
+    )
     p.add_argument("--vlm-latency", type=float, default=2.5, help="stand-in latency, s/call")
     p.add_argument(
         "--vlm-error-rate",
@@ -104,8 +111,19 @@ def _sim_vlm(mode: str, world, seed: int, options: dict[str, Any]):
         session=SessionParams(fallback_hover_s=options.get("hover_s", 5.0)),
         latency=StandinLatency(options.get("latency_s", 2.5), 0.2 * options.get("latency_s", 2.5)),
         error_rate=options.get("error_rate", 0.0),
+        pilot=options.get("pilot", "perception"),
     )
     return sim_vlm_named(mode, world, seed, params)
+
+
+def _sessions(vlm: Any) -> dict[str, Any]:
+    """Each VLM session's calls (proposed, the rejected included) and simulated seconds:
+    the distribution behind the aggregate's calls per session."""
+    if vlm is None:
+        return {}
+    reports = vlm.stats.reports
+    return {"vlm_session_calls": [r.proposed for r in reports],
+            "vlm_session_durations_s": [round(r.duration_s, 2) for r in reports]}  # fmt: skip
 
 
 def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
@@ -138,7 +156,7 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         finally:
             if vlm is not None:
                 vlm.close()
-        out = {"policy_arg": job["scheduler"], **record.to_dict()}
+        out = {"policy_arg": job["scheduler"], **record.to_dict(), **_sessions(vlm)}
         if timeline is not None:
             out["timeline"] = [asdict(d) for d in timeline]
         return out
@@ -154,7 +172,7 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     finally:
         if vlm is not None:
             vlm.close()
-    return {"policy_arg": name, **record.to_dict()}
+    return {"policy_arg": name, **record.to_dict(), **_sessions(vlm)}
 
 
 def run_flights(
@@ -266,7 +284,12 @@ def run_eval_cli(args: argparse.Namespace) -> int:
 
     timeline_path = getattr(args, "timeline", None)
     options = {"latency_s": args.vlm_latency, "error_rate": args.vlm_error_rate,
-               "hover_s": args.vlm_hover, "stall": not args.no_vlm_stall}  # fmt: skip
+               "hover_s": args.vlm_hover, "stall": not args.no_vlm_stall,
+               "pilot": args.vlm_pilot}  # fmt: skip
+    if "standin" in args.vlm:
+        print(f"VLM stand-in pilot: {args.vlm_pilot}"
+              + (" (privileged: a pilot with a perfect map)" if args.vlm_pilot == "map" else
+                 " (the images and tool results only)"))  # fmt: skip
     result = run_flights(
         args.policy, parse_seeds(args.seeds), args.speed, args.difficulty, args.time_limit,
         args.latency_ms, args.workers, schedulers=args.scheduler, traces=args.trace,

@@ -8,7 +8,8 @@ on the simulated vehicle, stepping the simulator until within tolerance or a tim
 the stand-in pilot behind :class:`cloud_tools.standin.StandinEndpoint`, whose modelled
 latency (default 2.5 ± 0.5 s) the simulator spends hovering. Modes:
 
-- ``standin``: the VLM stand-in (a privileged map pilot, not a VLM);
+- ``standin``: the VLM stand-in (not a VLM), its pilot ``SimVlmParams.pilot``: ``perception``
+  (the images and tool results only; the default) or ``map`` (privileged: the upper bound);
 - ``none``: the paper's ablation, "CoDrone w/o VLM": the same triggers, then hover
   ``fallback_hover_s`` and resume.
 
@@ -39,6 +40,7 @@ from cloud_tools.governor import Command
 from cloud_tools.prompt import encode_jpeg
 from cloud_tools.session import SessionAborted, SessionParams, SessionReport, VlmSession
 from cloud_tools.standin import StandinBrain, StandinEndpoint, StandinErrors, StandinLatency
+from cloud_tools.standin_perception import PerceptionPilot
 from codrone.vlm.standin_pilot import MapPilot
 from navcore.decision import NavDecision
 from navcore.degage import DegageParams, DegageState, degage
@@ -50,6 +52,9 @@ from sitl_bridge.sim import SimCore
 from sitl_bridge.world import WorldSpec
 
 VLM_MODES = ("off", "none", "standin")
+# The stand-in's pilots: perception (the request's images and tool results only: the
+# default) and map (privileged: the world's road and obstacles; the upper bound).
+STANDIN_PILOTS = ("perception", "map")
 
 
 @dataclass(frozen=True)
@@ -62,6 +67,7 @@ class SimVlmParams:
     session: SessionParams = field(default_factory=SessionParams)
     latency: StandinLatency = field(default_factory=StandinLatency)
     error_rate: float = 0.0
+    pilot: str = "perception"  # the stand-in's pilot: STANDIN_PILOTS
     position_tolerance_m: float = 0.3
     yaw_tolerance_deg: float = 2.0
     speed_m_s: float = 0.8  # sizes a move's timeout, with the margin below
@@ -222,6 +228,8 @@ class SimVlm:
             raise ValueError(f"mode must be 'none' or 'standin', got {mode!r}")
         self.world, self.mode = world, mode
         self.params = params or SimVlmParams()
+        if self.params.pilot not in STANDIN_PILOTS:
+            raise ValueError(f"pilot must be one of {STANDIN_PILOTS}, got {self.params.pilot!r}")
         self.seed = seed
         self.strategy = InvocationStrategy(self.params.invocation)
         self.stats = SimVlmStats()
@@ -239,7 +247,8 @@ class SimVlm:
     def session(self, trigger: str, executor: SimExecutor) -> SessionReport:
         endpoint = None
         if self.mode == "standin":
-            brain = StandinBrain(MapPilot(self.world), StandinErrors(self.params.error_rate),
+            brain = StandinBrain(standin_pilot(self.params.pilot, self.world),
+                                 StandinErrors(self.params.error_rate),
                                  seed=self.seed * 1009 + self.stats.sessions)  # fmt: skip
             endpoint = StandinEndpoint(brain, self.params.latency, executor.wait)
         session = VlmSession(executor, endpoint, self.params.session, sink=lambda r: None)
@@ -261,6 +270,16 @@ class SimVlm:
 
     def close(self) -> None:
         self._runner.close()
+
+
+def standin_pilot(name: str, world: WorldSpec) -> PerceptionPilot | MapPilot:
+    """The stand-in's pilot by name: ``perception`` (sees only the request) or ``map`` (reads
+    ``world``: a pilot with a perfect map). Raises ValueError on another name."""
+    if name == "perception":
+        return PerceptionPilot()
+    if name == "map":
+        return MapPilot(world)
+    raise ValueError(f"unknown stand-in pilot {name!r}: {', '.join(STANDIN_PILOTS)}")
 
 
 def sim_vlm_named(

@@ -1,10 +1,12 @@
-"""``codrone vlm-standin``: the VLM stand-in endpoint with the map pilot of one world.
+"""``codrone vlm-standin``: the VLM stand-in endpoint.
 
-    codrone vlm-standin --seed 7 --difficulty medium --port 8090 [--mode text]
-                        [--latency 2.5 --jitter 0.5] [--error-rate 0.3 --error-seed 1]
+    codrone vlm-standin [--pilot perception|map] --seed 7 --difficulty medium --port 8090
+                        [--mode text] [--latency 2.5 --jitter 0.5] [--error-rate 0.3 --error-seed 1]
 
-A stand-in, not a vision-language model: its pilot reads the world's map (privileged)
-and the tool results, never the images. Point the companion's VLM client (or any
+A stand-in, not a vision-language model. Its pilot is ``perception`` (the default: the
+request's images and tool results only, classical vision) or ``map`` (privileged: it
+reads the world's road and obstacles and the tool results, never the images; a pilot
+with a perfect map, the upper bound). Point the companion's VLM client (or any
 ``openai`` client) at ``http://HOST:PORT/v1``.
 """
 
@@ -20,6 +22,9 @@ log = logging.getLogger(__name__)
 
 
 def add_standin_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--pilot", choices=("perception", "map"), default="perception",
+                   help="perception: the images and tool results only; map: privileged, "
+                        "reads the world's road and obstacles (the upper bound)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="world seed (as codrone sitl)")
     p.add_argument("--difficulty", default="medium", help="world difficulty (as codrone sitl)")
     p.add_argument("--world", default=None, help="'straight', 'wall' or a world JSON file")
@@ -44,6 +49,7 @@ def add_standin_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_standin_cli(args: argparse.Namespace) -> int:
     from cloud_tools.standin import StandinErrors, StandinLatency, serve, standin_app
+    from cloud_tools.standin_perception import PerceptionPilot
     from codrone.vlm.standin_pilot import MapPilot
     from sitl_bridge.bridge import BridgeConfig, load_world
 
@@ -55,7 +61,8 @@ def run_standin_cli(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
-    app = standin_app(MapPilot(world), args.mode, latency, errors, args.error_seed)
+    pilot = MapPilot(world) if args.pilot == "map" else PerceptionPilot()
+    app = standin_app(pilot, args.mode, latency, errors, args.error_seed)
 
     async def main() -> None:
         stop = asyncio.Event()
@@ -64,9 +71,11 @@ def run_standin_cli(args: argparse.Namespace) -> int:
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, stop.set)
         async with serve(app, args.host, args.port) as port:
-            log.info("VLM stand-in (not a VLM: a map pilot of world seed %d) on "
+            who = (f"a map pilot of world seed {world.seed}" if args.pilot == "map"
+                   else "a perception pilot: the images and tool results only")  # fmt: skip
+            log.info("VLM stand-in (not a VLM: %s) on "
                      "http://%s:%d/v1, mode %s, latency %.1f±%.1f s, error rate %.2f",
-                     world.seed, args.host, port, args.mode, args.latency, args.jitter,
+                     who, args.host, port, args.mode, args.latency, args.jitter,
                      args.error_rate)  # fmt: skip
             await stop.wait()
 
