@@ -41,6 +41,7 @@ SKY_COLOUR = (178, 206, 235)
 ROAD, PAINT, GRASS, SEA, SKY, OTHER = range(6)
 _REFERENCE = np.array([*GROUND_COLOURS.values(), SKY_COLOUR], dtype=np.float32)
 FAR_M = 30.0  # a column with nothing in it is free this far
+SEA_TOL = 20.0
 
 
 @dataclass(frozen=True)
@@ -95,19 +96,15 @@ class Scene:
 
     def lane_free(self, y: float, reach_m: float, clearance_m: float) -> bool | None:
         """Whether a lane at lateral ``y`` (m) is free to ``reach_m`` ahead: no obstacle
-        seen within ``clearance_m`` of it, and its centre line seen (not hidden behind a
-        nearer obstacle) from where it enters the view to ``reach_m``. None: the lane is
-        not in view that far."""
+        seen within ``clearance_m`` of it. What a nearer obstacle hides beside it (the
+        side of a long vehicle, the ground behind a wall) counts as free: the next image,
+        after the move, shows it. None: the lane is not in view that far."""
         x0 = max(self.ground_from_m, abs(y) + clearance_m)
         if x0 >= reach_m - 0.5:
             return None
         lateral = self.ray * self.block_m
         near = (self.block_m < reach_m) & (np.abs(lateral - y) < clearance_m)
-        if near.any():
-            return False
-        xs = np.arange(x0, reach_m + 1e-9, 0.25)
-        cols = np.clip(np.searchsorted(self.ray, y / xs), 0, self.ray.size - 1)
-        return bool(np.all(self.block_m[cols] > xs))
+        return not bool(near.any())
 
 
 def labels(rgb: np.ndarray, tol: float) -> np.ndarray:
@@ -115,6 +112,9 @@ def labels(rgb: np.ndarray, tol: float) -> np.ndarray:
     d = np.linalg.norm(rgb[:, :, None, :].astype(np.float32) - _REFERENCE, axis=3)
     out = np.argmin(d, axis=2).astype(np.int8)
     out[np.min(d, axis=2) > tol] = OTHER
+    # The sea is one flat colour (JPEG keeps it within ~20) and a blue vehicle's shaded
+    # face comes within ~35 of it: a tighter match keeps the vehicle an obstacle.
+    out[(out == SEA) & (d[:, :, SEA] > SEA_TOL)] = OTHER
     return out
 
 
