@@ -21,7 +21,7 @@ from codrone.paper_eval.store import ResultStore, code_version
 
 ALL_KEYWORDS = frozenset({"world", "policy", "control", "time_limit_s", "decision_hz",
                           "scheduler", "vlm", "trace", "rtt_ms", "profile", "edge_profile",
-                          "deadline_ms"})  # fmt: skip
+                          "deadline_ms", "vlm_pilot"})  # fmt: skip
 LATENCY = {"profile": "jetson-nano", "edge_profile": "gpu-workstation", "deadline_ms": 250.0}
 
 
@@ -92,6 +92,9 @@ def test_every_method_flies_here_and_only_when_the_flight_takes_what_it_names():
     assert {s.trace for s in codrone} == set(cfg.grid.traces)
     assert codrone[0].fly_keywords() == {"scheduler": "a2c", "vlm": "standin", "rtt_ms": 40.0,
                                          "trace": codrone[0].trace, **LATENCY}  # fmt: skip
+    mappilot = [s for s in specs if s.method == "codrone-mappilot"]  # the upper bound's row
+    assert mappilot and mappilot[0].fly_keywords()["vlm_pilot"] == "map"
+    assert "vlm_pilot" not in codrone[0].fly_keywords()  # CoDrone: the perception pilot
     local = [s for s in specs if s.method == "local"]  # scheduled, but no link: no trace axis
     assert all(s.trace is None and s.fly_keywords() == {"scheduler": "local", **LATENCY}
                for s in local)  # fmt: skip
