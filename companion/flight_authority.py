@@ -32,6 +32,7 @@ from navcore.authority import (
     Command,
     FlightAuthority,
     State,
+    Stream,
     VehicleView,
 )
 from runtime_kit.notify import ServiceNotifier
@@ -103,6 +104,9 @@ class AuthorityDriver:
         self._side_tasks: set[asyncio.Task[None]] = set()
         self._seen = machine.transition_count
         self._wake = asyncio.Event()
+        # Called with the reason when the companion stops flying (a hand-over, a lost
+        # link, a stop): the VLM supervisor ends its session there, whatever it awaits.
+        self.on_authority_lost: list[Callable[[str], None]] = []
 
     # -- what the autopilot says --------------------------------------------------------
     def view(self) -> VehicleView:
@@ -110,6 +114,11 @@ class AuthorityDriver:
         mode = getattr(t.flight_mode, "name", None if t.flight_mode is None else str(t.flight_mode))
         known = t.armed is not None and t.landed_state is not None
         return VehicleView(self._ready and known, t.armed, t.in_air if known else None, mode)
+
+    def stream_choice(self, decision_age_s: float, now_s: float) -> Stream:
+        """The setpoint stream's choice: the machine's, with the mode reported now, so a
+        pilot's switch stops decisions and targets on the next stream tick."""
+        return self.machine.stream(decision_age_s, now_s, self.view().mode)
 
     def _heard(self) -> bool:
         # MAVSDK's "disconnected" comes from HEARTBEAT alone (1 Hz): on a lossy link it
@@ -255,7 +264,7 @@ class AuthorityDriver:
     async def _execute(self, command: Command) -> None:
         ok, detail = False, ""
         try:
-            if not self.machine.permits(command, self.view()):
+            if not self.machine.confirm(command, self.view(), self.clock()):
                 detail = "dropped: the vehicle changed before it was sent"
                 log.info("%s %s", command.value, detail)
                 return
@@ -323,7 +332,11 @@ class AuthorityDriver:
             self.navigation.start_navigation()
             self.notifier.status("navigating")
         elif before in FLOWN and after not in FLOWN:
+            self.streamer.drop_target()  # a VLM target belongs to the session that just ended
             self.navigation.stop_navigation()
+        if before in FLOWN and after not in FLOWN:
+            for hook in self.on_authority_lost:
+                hook(why)
         if after is State.HANDED_OVER:
             self.notifier.status(f"handed over ({why}); waiting for the operator")
         elif after is State.PARKED:

@@ -141,15 +141,16 @@ def parse_reply(
             raise TypeError(f"reply is {type(body).__name__}, not an object")
         s, p = float(body["s"]), float(body["p"])
         occ = body.get("occupancy")
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise OffloadError("bad_reply", f"missing s / p: {exc}") from None
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        # OverflowError: an integer too large for a float (a hostile edge's "s": 10**400).
+        raise OffloadError("bad_reply", f"missing s / p: {str(exc)[:80]}") from None
     if not (math.isfinite(s) and -1.0 <= s <= 1.0 and math.isfinite(p) and 0.0 <= p <= 1.0):
         raise OffloadError("bad_reply", f"s={s}, p={p} out of range")
     if not want_depth:
         return s, p, None
     try:
         grid = np.asarray(occ, dtype=np.float32)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise OffloadError("bad_reply", "occupancy is not a list of numbers") from None
     if grid.shape != (width,) or not np.all(np.isfinite(grid)) or grid.min() < 0 or grid.max() > 1:
         raise OffloadError("bad_reply", f"occupancy must be {width} values in [0, 1]")
@@ -223,7 +224,7 @@ class EdgeClient:
         try:
             left = deadline_s - (time.monotonic() - t_start)
             async with asyncio.timeout(left):
-                reply = await self._exchange(frame, action, body, prev, t_start)
+                reply = await self._exchange(frame, action, body, prev, t_start, deadline_s)
         except TimeoutError:
             self.estimator.add_failure(len(body), time.monotonic() - t_start)
             raise OffloadError("timeout", f"no answer within {deadline_s * 1e3:.0f} ms") from None
@@ -236,7 +237,7 @@ class EdgeClient:
 
     async def _exchange(
         self, frame: CameraFrame, action: OffloadAction, body: bytes,
-        prev: ControlState | None, t_start: float,
+        prev: ControlState | None, t_start: float, deadline_s: float,
     ) -> EdgeReply:  # fmt: skip
         params = {"drone": self.drone_id, "t": f"{frame.t_capture_s:.6f}",
                   "depth": "1" if action.depth else "0"}  # fmt: skip
@@ -247,9 +248,10 @@ class EdgeClient:
         if self.shaper is not None:
             await asyncio.sleep(self.shaper.up_delay_s(len(body), time.monotonic() - self._t0))
         assert self._session is not None
-        async with self._session.post(
-            self.url, data=body, params=params, headers={"Content-Type": "image/jpeg"}
-        ) as resp:
+        # What is left of the deadline, so the edge drops the request once nobody waits.
+        left_ms = max(0.0, deadline_s - (time.monotonic() - t_start)) * 1e3
+        headers = {"Content-Type": "image/jpeg", "Codrone-Deadline-Ms": f"{left_ms:.0f}"}
+        async with self._session.post(self.url, data=body, params=params, headers=headers) as resp:
             raw = await resp.read()
             if resp.status != 200:
                 raise OffloadError(f"http_{resp.status}", raw[:200].decode("utf-8", "replace"))

@@ -140,7 +140,7 @@ def test_module_only_builds_levels():
 
 
 def test_eval_flights_can_fly_navnet_depth_on_the_broad_onnx_standin():
-    from codrone.policies import make_sim_policy
+    from codrone.sim.policies import make_sim_policy
 
     spec = "standin:edge/weights/standin_depth_broad.onnx"
     policy = make_sim_policy("navnet+depth", "onnx", depth_model=spec)

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from codrone.sim_flight import fly
-from codrone.sim_vlm import SimVlm, SimVlmParams
+from codrone.sim.flight import fly
+from codrone.sim.vlm import SimVlm, SimVlmParams
 from navcore.caa import ControlParams
 from navcore.decision import NavDecision
 from sitl_bridge.world import Obstacle, straight_world
@@ -28,10 +28,11 @@ class StopBeforeObstacles:
         return NavDecision(0.0, 1.0 if ahead < 4.0 else 0.0)
 
 
-@pytest.mark.parametrize("mode", ["standin", "none"])
-def test_a_blocked_road_with_and_without_the_vlm(mode):
+@pytest.mark.parametrize(("mode", "pilot"), [("standin", "perception"), ("standin", "map"),
+                                             ("none", "perception")])  # fmt: skip
+def test_a_blocked_road_with_and_without_the_vlm(mode, pilot):
     world = straight_world(120.0, obstacles=(BLOCK,))
-    vlm = SimVlm(world, mode, SimVlmParams(), seed=1)
+    vlm = SimVlm(world, mode, SimVlmParams(pilot=pilot), seed=1)
     try:
         record = fly(world, StopBeforeObstacles(), ControlParams(v_max_m_s=1.5),
                      time_limit_s=75.0, vlm=vlm)  # fmt: skip
@@ -50,7 +51,7 @@ def test_a_blocked_road_with_and_without_the_vlm(mode):
 
 
 def test_the_module_by_name_for_the_papers_evaluator():
-    from codrone.sim_vlm import sim_vlm_named
+    from codrone.sim.vlm import sim_vlm_named
 
     world = straight_world(50.0)
     assert sim_vlm_named("off", world) is None
@@ -60,6 +61,8 @@ def test_the_module_by_name_for_the_papers_evaluator():
         vlm.close()
     with pytest.raises(ValueError):
         sim_vlm_named("gpt", world)
+    with pytest.raises(ValueError, match="pilot must be one of"):
+        sim_vlm_named("standin", world, params=SimVlmParams(pilot="oracle"))
 
 
 def test_scheduled_flights_fly_the_vlm_module_too(tmp_path):
@@ -100,8 +103,8 @@ def _move_forward_toward_a_wall(depth_spec: str | None) -> tuple[dict, float]:
     import json
 
     from cloud_tools.governor import Command
-    from codrone.sim_flight import take_off
-    from codrone.sim_vlm import SessionDepth, SimExecutor
+    from codrone.sim.flight import take_off
+    from codrone.sim.vlm import SessionDepth, SimExecutor
     from edge.depth.registry import make_backend
     from navcore.pose import Pose
     from sitl_bridge.sim import SimCore
@@ -142,9 +145,9 @@ def test_without_a_depth_source_the_move_is_flown_and_the_result_says_so():
 
 
 def test_each_flight_stops_on_its_own_policys_depth_source():
-    from codrone.pipeline import PolicyPipeline
-    from codrone.policies import make_sim_policy
-    from codrone.sim_vlm import session_depth
+    from codrone.sim.pipeline import PolicyPipeline
+    from codrone.sim.policies import make_sim_policy
+    from codrone.sim.vlm import session_depth
 
     oracle = session_depth(PolicyPipeline(make_sim_policy("navnet+gtdepth")))
     assert oracle is not None and oracle.backend.needs_truth  # the simulator's true depth

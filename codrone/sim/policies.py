@@ -15,13 +15,13 @@ from navcore.decision import Policy
 
 
 def _navnet_depth() -> Policy:
-    from codrone.assisted import navnet_with_depth
+    from codrone.sim.assisted import navnet_with_depth
 
     return navnet_with_depth("standin")
 
 
 def _navnet_gtdepth() -> Policy:
-    from codrone.assisted import navnet_with_depth
+    from codrone.sim.assisted import navnet_with_depth
 
     return navnet_with_depth("gt")
 
@@ -39,12 +39,12 @@ _NAVNET_POLICIES = (*NAVNET_COLOURS, "navnet+depth", "navnet+gtdepth")
 
 def make_sim_policy(name: str, nav_runtime: str = "torch", depth_model: str = "standin") -> Policy:
     """The policy ``name``; its NavNet, if it has one, on ``nav_runtime``
-    (:mod:`codrone.navnet_runtime`); ``navnet+depth``'s depth backend is ``depth_model``
+    (:mod:`codrone.sim.navnet_runtime`); ``navnet+depth``'s depth backend is ``depth_model``
     (a stand-in spec of :func:`edge.depth.registry.make_backend`)."""
-    from codrone.navnet_runtime import check_runtime, make_navnet
+    from codrone.sim.navnet_runtime import check_runtime, make_navnet
 
     if name == "navnet+depth" and depth_model != "standin":
-        from codrone.assisted import navnet_with_depth
+        from codrone.sim.assisted import navnet_with_depth
 
         navnet = make_navnet("gray", nav_runtime) if check_runtime(nav_runtime) != "torch" else None
         return navnet_with_depth(depth_model, navnet=navnet)
@@ -53,7 +53,7 @@ def make_sim_policy(name: str, nav_runtime: str = "torch", depth_model: str = "s
     if name in NAVNET_COLOURS:
         policy: Policy = make_navnet(NAVNET_COLOURS[name], nav_runtime)
         return policy
-    from codrone.assisted import navnet_with_depth
+    from codrone.sim.assisted import navnet_with_depth
 
     spec = "gt" if name == "navnet+gtdepth" else "standin"
     return navnet_with_depth(spec, navnet=make_navnet("gray", nav_runtime))

@@ -1,6 +1,6 @@
 """``codrone eval flights``: closed-loop flights in simulated time, many seeds, one JSON.
 
-Each flight is :func:`codrone.sim_flight.fly` — the same SimCore physics and camera,
+Each flight is :func:`codrone.sim.flight.fly` — the same SimCore physics and camera,
 the same :mod:`navcore.caa` control law as the real-time stack — for one (policy,
 speed, seed). Policies: ``expert`` (privileged, reads the world), ``simple`` (the spine's
 ``sim-simple`` stand-in on ground-truth depth), ``navnet`` and ``navnet-rgb`` (the
@@ -54,7 +54,14 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--latency-ms", type=float, default=0.0, help="per-decision latency, ms")
     p.add_argument("--vlm", nargs="+", choices=("off", "none", "standin"), default=["off"],
                    help="VLM module: off; none (the ablation: trigger, hover, resume); "
-                        "standin (the VLM stand-in: a privileged map pilot)")  # fmt: skip
+                        "standin (the VLM stand-in, its pilot from --vlm-pilot)")  # fmt: skip
+    p.add_argument(
+        "--vlm-pilot",
+        choices=("perception", "map"),
+        default="perception",
+        help="the stand-in's pilot: perception (the images and tool results only) or map "
+        "(privileged: a pilot with a perfect map, the upper bound)",
+    )
     p.add_argument("--vlm-latency", type=float, default=2.5, help="stand-in latency, s/call")
     p.add_argument(
         "--vlm-error-rate",
@@ -95,11 +102,11 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _sim_vlm(mode: str, world, seed: int, options: dict[str, Any]):
-    """The flight's VLM module through :func:`codrone.sim_vlm.sim_vlm_named` (the one
+    """The flight's VLM module through :func:`codrone.sim.vlm.sim_vlm_named` (the one
     ``eval paper`` flies with), with this command's options; None for ``off``."""
     from cloud_tools.session import SessionParams
     from cloud_tools.standin import StandinLatency
-    from codrone.sim_vlm import SimVlmParams, sim_vlm_named
+    from codrone.sim.vlm import SimVlmParams, sim_vlm_named
     from navcore.invocation import InvocationParams
 
     params = SimVlmParams(
@@ -107,25 +114,36 @@ def _sim_vlm(mode: str, world, seed: int, options: dict[str, Any]):
         session=SessionParams(fallback_hover_s=options.get("hover_s", 5.0)),
         latency=StandinLatency(options.get("latency_s", 2.5), 0.2 * options.get("latency_s", 2.5)),
         error_rate=options.get("error_rate", 0.0),
+        pilot=options.get("pilot", "perception"),
     )
     return sim_vlm_named(mode, world, seed, params)
+
+
+def _sessions(vlm: Any) -> dict[str, Any]:
+    """Each VLM session's calls (proposed, the rejected included) and simulated seconds:
+    the distribution behind the aggregate's calls per session."""
+    if vlm is None:
+        return {}
+    reports = vlm.stats.reports
+    return {"vlm_session_calls": [r.proposed for r in reports],
+            "vlm_session_durations_s": [round(r.duration_s, 2) for r in reports]}  # fmt: skip
 
 
 def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)  # one flight per core: no thread oversubscription
-    from codrone.expert import ExpertPolicy
-    from codrone.policies import make_sim_policy
-    from codrone.sim_flight import fly, fly_scheduled
+    from codrone.sim.expert import ExpertPolicy
+    from codrone.sim.flight import fly, fly_scheduled
+    from codrone.sim.policies import make_sim_policy
     from navcore.caa import ControlParams
     from sitl_bridge.world import generate_world
 
     world = generate_world(job["seed"], job["difficulty"])
     control = ControlParams(v_max_m_s=job["speed"])
     if job.get("scheduler"):
-        from codrone.latency_files import make_latency
-        from codrone.pipeline import Pipeline
+        from codrone.sim.latency_files import make_latency
+        from codrone.sim.pipeline import Pipeline
         from navcore.scheduler import make_scheduler
 
         scheduler = make_scheduler(job["scheduler"])
@@ -141,7 +159,7 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         finally:
             if vlm is not None:
                 vlm.close()
-        out = {"policy_arg": job["scheduler"], **record.to_dict()}
+        out = {"policy_arg": job["scheduler"], **record.to_dict(), **_sessions(vlm)}
         if timeline is not None:
             out["timeline"] = [asdict(d) for d in timeline]
         return out
@@ -159,7 +177,7 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     finally:
         if vlm is not None:
             vlm.close()
-    return {"policy_arg": name, **record.to_dict()}
+    return {"policy_arg": name, **record.to_dict(), **_sessions(vlm)}
 
 
 def run_flights(
@@ -186,7 +204,7 @@ def run_flights(
     """Fly every (policy, VLM mode, speed, seed) — or, with ``schedulers``, every
     (scheduler, trace, speed, seed); return ``{"config", "runs": [...]}`` where each run has its
     ``records`` (seed order) and ``aggregate``."""
-    from codrone.sim_flight import FlightRecord, aggregate
+    from codrone.sim.flight import FlightRecord, aggregate
 
     base = {"difficulty": difficulty, "time_limit": time_limit_s, "latency_ms": latency_ms,
             "rtt_ms": rtt_ms, "profile": profile, "edge_profile": edge_profile,
@@ -273,7 +291,12 @@ def run_eval_cli(args: argparse.Namespace) -> int:
 
     timeline_path = getattr(args, "timeline", None)
     options = {"latency_s": args.vlm_latency, "error_rate": args.vlm_error_rate,
-               "hover_s": args.vlm_hover, "stall": not args.no_vlm_stall}  # fmt: skip
+               "hover_s": args.vlm_hover, "stall": not args.no_vlm_stall,
+               "pilot": args.vlm_pilot}  # fmt: skip
+    if "standin" in args.vlm:
+        print(f"VLM stand-in pilot: {args.vlm_pilot}"
+              + (" (privileged: a pilot with a perfect map)" if args.vlm_pilot == "map" else
+                 " (the images and tool results only)"))  # fmt: skip
     result = run_flights(
         args.policy, parse_seeds(args.seeds), args.speed, args.difficulty, args.time_limit,
         args.latency_ms, args.workers, schedulers=args.scheduler, traces=args.trace,

@@ -5,7 +5,8 @@ Parts, in start order (each a ``codrone`` subcommand with its log in the output 
 1. the SITL bridge (``codrone sitl``): world, vehicle, camera, the PX4 stand-in;
 2. the edge (``codrone edge --depth standin``): NavNet + the stand-in depth network (a
    stand-in for Depth Anything V2) + DEGAGE + CAA — unless ``--no-edge``;
-3. the VLM stand-in endpoint (``codrone vlm-standin``: a map pilot, not a VLM) — unless
+3. the VLM stand-in endpoint (``codrone vlm-standin --pilot perception``: classical vision on
+   the images it is sent, not a VLM) — unless
    ``--no-vlm``;
 4. the companion (``codrone companion --autostart``), once the others are ready: onboard
    NavNet, the scheduler choosing ⟨l, o, c⟩ per decision, its edge link shaped by a
@@ -16,7 +17,7 @@ flight. Then, as on any stop — a part that fails to start or exits mid-flight,
 SIGTERM — the parts stop in order: the companion first (it lands and disarms while the
 simulator still runs), then the VLM stand-in, the edge, the bridge. A failure is one line
 naming the part and its log, and a non-zero exit code. Each part runs in a process group
-of its own, and the whole group is stopped (``codrone.demo_parts``).
+of its own, and the whole group is stopped (``codrone.demo.parts``).
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from codrone.demo_parts import Part, PartFailed, http_ok
-from codrone.demo_report import (
+from codrone.demo.parts import Part, PartFailed, http_ok
+from codrone.demo.report import (
     format_summary,
     read_jsonl,
     summarise,
@@ -148,7 +149,8 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
         "sitl", "--seed", str(args.seed), "--difficulty", args.difficulty,
         "--speed", str(args.speed), "--time-limit", str(args.duration),
         "--mavlink-port", str(mav_port), "--camera-port", str(cam_port),
-        "--result", str(out / "bridge.json"), "--grace", "120", *world], out / "bridge.log",
+        "--result", str(out / "bridge.json"), "--grace", "120",
+        "--end-on", "collision,deviation,time-limit", *world], out / "bridge.log",
     )  # fmt: skip
     settings: dict[str, Any] = {}
     token = secrets.token_hex(16)  # loopback only, but the edge is asked as on a network
@@ -180,7 +182,8 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     if use_vlm:
         vlm_port = free_port(socket.SOCK_STREAM)
         vlm = Part("VLM stand-in", [
-            "vlm-standin", "--seed", str(args.seed), "--difficulty", args.difficulty,
+            "vlm-standin", "--pilot", "perception", "--seed", str(args.seed),
+            "--difficulty", args.difficulty,
             "--port", str(vlm_port), "--latency", str(getattr(args, "vlm_latency", 2.5)),
             "--jitter", str(0.2 * getattr(args, "vlm_latency", 2.5)), *world],
             out / "vlm.log", ready=http_ok(f"http://127.0.0.1:{vlm_port}/health"))  # fmt: skip
@@ -306,7 +309,7 @@ def _plots(
     plan: DemoPlan, args: argparse.Namespace, result: dict[str, Any],
     decisions: list[dict[str, Any]], calls: list[dict[str, Any]], summary: dict[str, Any],
 ) -> None:  # fmt: skip
-    from codrone.demo_timeline import plot_timeline
+    from codrone.demo.timeline import plot_timeline
     from codrone.flight_plot import plot_flight
     from sitl_bridge.bridge import BridgeConfig, load_world
 
