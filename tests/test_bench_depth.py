@@ -7,7 +7,7 @@ import numpy as np
 
 from codrone.bench.depth import _score, _Tally, bench_depth, format_bench_depth
 from codrone.cli import main
-from sitl_bridge.world import Motion, Obstacle
+from sitl_bridge.obstacles import Motion, Obstacle
 
 
 def _scene():

@@ -19,7 +19,7 @@ from codrone.training.depth_corpus import (
     record_corpus_world,
 )
 from sitl_bridge.camera import PALETTE
-from sitl_bridge.world import NOVEL_KINDS
+from sitl_bridge.obstacles import NOVEL_KINDS
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL = CorpusConfig(frames_per_world=3, world_length_m=120.0)
