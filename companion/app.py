@@ -40,11 +40,12 @@ from companion.policy import NAVNET_COLOURS, POLICIES, Policy
 from companion.setpoints import SetpointStreamer
 from companion.settings import CompanionSettings
 from companion.vehicle_link import VehicleLink, VehicleLinkError
-from companion.vlm_executor import CompanionVlmExecutor
+from companion.vlm_executor import CompanionVlmExecutor, ExecutorParams
 from companion.vlm_supervisor import SessionRunner, VlmSupervisor
 from navcore.authority import FLOWN, AuthorityLimits, FlightAuthority, State
 from navcore.caa import ControlParams
 from navcore.invocation import InvocationParams, InvocationStrategy
+from navcore.steer import check_mode
 from runtime_kit.errors import EXIT_STARTUP_FAILED, StartupError
 from runtime_kit.notify import ServiceNotifier
 from runtime_kit.tasks import cancel_and_wait, report_death
@@ -136,6 +137,7 @@ class CompanionApp:
             self.camera, self.policy, self.streamer, control, settings.decision_hz,
             settings.frame_max_age_s, self.decision_log, self.notifier,
             offload=offload, deadline_s=settings.edge_deadline_s,
+            caa_mode=check_mode(settings.caa),
         )  # fmt: skip
         self.driver = AuthorityDriver(
             self.authority, self.link, self.streamer, self.loop, self.notifier,
@@ -155,6 +157,7 @@ class CompanionApp:
                 self.camera,
                 allowed=lambda: self.authority.vlm_session,
                 depth=self.loop,
+                params=ExecutorParams(caa=settings.caa),
             )
             self.vlm = VlmSupervisor(InvocationStrategy(invocation), vlm(executor), executor,
                                      self.loop, self.authority, self.link)  # fmt: skip

@@ -37,6 +37,7 @@ class DecisionRecord:
     source: str = "onboard"  # "onboard" or "edge": whose (s, p) was flown
     offload_reason: str | None = None  # why the edge's answer was not used (timeout, …)
     window_risk: float | None = None  # CAA's occupancy window maximum, when depth helped
+    caa_branch: str | None = None  # CAA's branch: follow, gap, slow, closing, stop
     action: str | None = None  # the scheduler's ⟨l, o, c⟩: onboard, edge@q80, edge+depth@q95
     bandwidth_mbit_s: float | None = None  # the scheduler's w_t reading, Mbit/s
 

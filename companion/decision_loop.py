@@ -26,7 +26,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -34,8 +34,9 @@ from companion.camera import CameraSource
 from companion.decision_log import DecisionLog, DecisionRecord
 from companion.offload import EdgeClient, OffloadError, Rule
 from companion.setpoints import SetpointStreamer
-from navcore.caa import CaaParams, ControlParams, ControlState, caa, velocity_command, window_risk
+from navcore.caa import CaaParams, ControlParams, ControlState, velocity_command
 from navcore.decision import NavDecision, Policy
+from navcore.steer import CaaState, Grid, Mode, adjust, remember
 from runtime_kit.notify import ServiceNotifier
 
 log = logging.getLogger(__name__)
@@ -67,13 +68,16 @@ class DecisionLoop:
         offload: tuple[Rule, EdgeClient] | None = None,
         deadline_s: float = 0.0,
         caa_params: CaaParams | None = None,
+        caa_mode: Mode = "paper",
     ) -> None:
         """``offload``: the rule and the edge client (None: onboard only); ``deadline_s``:
-        the safety bound per edge request, 0 = :data:`DEFAULT_EDGE_BOUND_S`."""
+        the safety bound per edge request, 0 = :data:`DEFAULT_EDGE_BOUND_S`; ``caa_mode``:
+        the paper's CAA or ours (:func:`navcore.steer.adjust`)."""
         self.camera, self.policy, self.streamer = camera, policy, streamer
         self.offload = offload
         self.deadline_s = deadline_s or DEFAULT_EDGE_BOUND_S
         self.caa_params = caa_params or CaaParams()
+        self.caa_mode = caa_mode
         self.control = control
         self.period_s = 1.0 / decision_hz
         self.frame_max_age_s = frame_max_age_s
@@ -86,6 +90,7 @@ class DecisionLoop:
         self.on_flown: Callable[[NavDecision], None] | None = None
         self.stats = LoopStats()
         self._state = ControlState()
+        self._caa = CaaState()  # the rest of CAA's memory (steer: the gap, the grids)
         self._executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy")
         self._last_seq: int | None = None
         self._last_p: float | None = None
@@ -94,14 +99,19 @@ class DecisionLoop:
         # The newest occupancy grid received (from the edge) and its frame's capture time
         # (wall clock): the VLM executor's obstacle stop reads it, also while paused.
         self._occupancy: tuple[np.ndarray, float] | None = None
+        # The last grids with their capture times, also while paused: the executor's
+        # closing check (steer) reads them.
+        self._grids: tuple[Grid, ...] = ()
 
     def start_navigation(self) -> None:
         self._state = ControlState()  # the filter starts from rest, like the drone
+        self._caa = CaaState()
         self.navigating = True
 
     def resume_after_session(self) -> None:
         """A VLM session is over: fly decisions again, the filter from rest."""
         self._state = ControlState()
+        self._caa = CaaState()
         self.paused = False
 
     def stop_navigation(self) -> None:
@@ -148,17 +158,18 @@ class DecisionLoop:
                 decision, source = edge_decision, "edge"
         if decision is not None and decision.occupancy is not None:
             self._occupancy = (decision.occupancy, frame.t_capture_s)
+            self._grids = remember(self._grids, decision.occupancy, frame.t_capture_s)
         if decision is None or not self.navigating or self.paused:
             return
         try:
-            self._state = caa(self._state, decision.s, decision.p, decision.occupancy,
-                              self.control, self.caa_params)  # fmt: skip
-            risk = (window_risk(decision.s, decision.occupancy, self.caa_params)
-                    if decision.occupancy is not None else None)  # fmt: skip
+            step = adjust(self.caa_mode, replace(self._caa, control=self._state), decision.s,
+                          decision.p, decision.occupancy, frame.t_capture_s, self.control,
+                          self.caa_params)  # fmt: skip
         except ValueError as exc:
             self.stats.policy_errors += 1
             log.warning("policy %s gave an unusable decision: %s", self.policy.name, exc)
             return
+        self._caa, self._state = step.state, step.state.control
         command = velocity_command(self._state, self.control)
         sent = self.streamer.submit(command)
         self._flown_at, self._last_p = time.time(), decision.p
@@ -166,7 +177,8 @@ class DecisionLoop:
             self.on_flown(decision)
         self.stats.decisions += 1
         self.stats.edge_decisions += source == "edge"
-        extra = {"source": source, "offload_reason": reason, "window_risk": risk,
+        extra = {"source": source, "offload_reason": reason, "window_risk": step.risk,
+                 "caa_branch": step.branch,
                  "action": action, "bandwidth_mbit_s": bandwidth}  # fmt: skip
         # Written when the stream settles the future: sent (with its latency), superseded,
         # not flown or stopped (without). The streamer settles every future it hands out,
@@ -181,6 +193,11 @@ class DecisionLoop:
             return None
         occupancy, t_capture_s = self._occupancy
         return occupancy, time.time() - t_capture_s
+
+    def latest_grids(self) -> tuple[tuple[Grid, ...], float] | None:
+        """The last occupancy grids (capture times on the wall clock) and the wall time
+        now, or None: the executor's closing check (steer CAA) reads them."""
+        return (self._grids, time.time()) if self._grids else None
 
     async def flush_log(self) -> None:
         """Settle every decision still waiting for its first send (cancelled: not sent)

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from navcore.invocation import InvocationParams
+from navcore.steer import MODES as CAA_MODES
 from runtime_kit.settings import SettingsError, load_layered
 
 _INVOCATION = InvocationParams()  # the strategy's own defaults: named once, in the core
@@ -58,6 +59,7 @@ class CompanionSettings:
     v_max_m_s: float = 2.0
     alpha: float = 0.5
     beta: float = 0.5
+    caa: str = "paper"  # the paper's CAA, or "steer": ours (navcore.steer, docs/caa-steer.md)
     yaw_rate_gain: float = 1.0  # 1/s, yaw rate per radian of steering angle
     max_yaw_rate_deg_s: float = 60.0
     # Staleness guard: no fresh decision for this long → zero velocity, then Hold.
@@ -106,6 +108,8 @@ class CompanionSettings:
             raise SettingsError("flight_duration_s must be >= 0")
         if not (math.isfinite(self.autopilot_wait_s) and self.autopilot_wait_s >= 0):
             raise SettingsError("autopilot_wait_s must be >= 0 (0: wait forever)")
+        if self.caa not in CAA_MODES:
+            raise SettingsError(f"caa must be one of {CAA_MODES}, got {self.caa!r}")
         if self.offload not in OFFLOAD_RULES:
             raise SettingsError(f"offload must be one of {OFFLOAD_RULES}, got {self.offload!r}")
         if self.scheduler and self.scheduler not in COMPANION_SCHEDULERS:

@@ -41,6 +41,7 @@ import numpy as np
 from navcore.frame import CameraFrame
 from navcore.motion_stop import UNSEEN_NOTE, MotionCheck, check_motion, stop_result
 from navcore.pose import Pose, off_target, primitive_timeout_s
+from navcore.steer import Grid
 
 log = logging.getLogger(__name__)
 NO_DEPTH_NOTE = "not checked for obstacles: no fresh depth from the edge"
@@ -96,6 +97,7 @@ class ExecutorParams:
     frame_wait_s: float = 1.0
     jpeg_quality: int = 80
     depth_max_age_s: float = 0.5  # older occupancy is not used for the obstacle stop
+    caa: str = "paper"  # steer: the stop also reads what closes in (navcore.steer)
 
 
 class CompanionVlmExecutor:
@@ -129,9 +131,18 @@ class CompanionVlmExecutor:
             return None
         return latest[0]
 
+    def _fresh_grids(self) -> tuple[Grid, ...] | None:
+        """steer CAA: the decision loop's last grids, if the newest is fresh."""
+        latest_grids = getattr(self.depth, "latest_grids", None)
+        latest = latest_grids() if self.params.caa == "steer" and latest_grids else None
+        if not latest or not latest[1] - latest[0][-1].t_s < self.params.depth_max_age_s:
+            return None
+        return latest[0]
+
     def _check(self, pose: Pose, target: Pose) -> MotionCheck:
         try:
-            check = check_motion(pose, target, self._fresh_occupancy())
+            check = check_motion(pose, target, self._fresh_occupancy(),
+                                 grids=self._fresh_grids(), speed_m_s=self.params.speed_m_s)
         except ValueError:  # an unusable grid is no grid
             check = check_motion(pose, target, None)
         if check.status == "no_depth" and not self._said_no_depth:

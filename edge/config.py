@@ -55,6 +55,7 @@ class EdgeSettings:
     drone_width_cols: float = 20.0
     t_low: float = 0.3
     t_high: float = 0.7
+    caa: str = "paper"  # the paper's CAA, or "steer": ours (navcore.steer)
     d_low_m: float = 8.0
     d_high_m: float = 3.5
 
@@ -71,6 +72,8 @@ class EdgeSettings:
             raise SettingsError(f"port must be 0..65535, got {self.port}")
         if not 0.0 <= self.batch_wait_ms <= 1000.0:
             raise SettingsError(f"batch_wait_ms must be in [0, 1000], got {self.batch_wait_ms}")
+        if self.caa not in ("paper", "steer"):
+            raise SettingsError(f"caa must be paper or steer, got {self.caa!r}")
         if self.access_log not in ("all", "sampled", "errors", "off"):
             raise SettingsError(
                 f"access_log must be all, sampled, errors or off, got {self.access_log!r}"

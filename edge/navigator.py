@@ -18,14 +18,15 @@ import logging
 import math
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from edge.depth.base import DepthBackend
-from navcore.caa import CaaParams, ControlParams, ControlState, caa, velocity_command, window_risk
+from navcore.caa import CaaParams, ControlParams, ControlState, velocity_command
 from navcore.degage import DegageParams, DegageState, DepthMap, degage
 from navcore.jpeg import ImageError, decode_checked
+from navcore.steer import CaaState, Mode, adjust
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +69,7 @@ class NavResult:
     s: float
     p: float
     occupancy: np.ndarray | None
-    command: dict[str, float | None]  # window_risk is None without depth
+    command: dict[str, float | str | None]  # window_risk is None without depth
     timings_ms: dict[str, float] = field(default_factory=dict)
     batch_size: int = 1
 
@@ -77,6 +78,7 @@ class NavResult:
 class _DroneMemory:
     degage: DegageState | None = None
     control: ControlState = field(default_factory=ControlState)
+    caa: CaaState = field(default_factory=CaaState)  # the rest of CAA's memory (steer)
     t_frame_s: float = -math.inf
     seen_s: float = 0.0
 
@@ -93,6 +95,7 @@ class EdgeNavigator:
         degage_params: DegageParams,
         ttl_s: float = 60.0,
         max_drones: int = 256,
+        caa_mode: Mode = "paper",
     ) -> None:
         import torch
 
@@ -104,6 +107,7 @@ class EdgeNavigator:
         self.depth = depth
         self.control, self.caa_params, self.degage_params = control, caa_params, degage_params
         self.ttl_s, self.max_drones = ttl_s, max_drones
+        self.caa_mode = caa_mode
         self._memory: OrderedDict[str, _DroneMemory] = OrderedDict()
 
     def _memory_for(self, drone: str, now: float) -> _DroneMemory:
@@ -187,16 +191,18 @@ class EdgeNavigator:
                     mem.degage = dg_state
             t_degage = (time.perf_counter() - t2) * 1e3
             prev = job.prev if job.prev is not None else mem.control
-            state = caa(prev, s, p, occupancy, self.control, self.caa_params)
+            # The drone's own filter state wins (it flew it); the edge keeps the rest.
+            step = adjust(self.caa_mode, replace(mem.caa, control=prev), s, p, occupancy,
+                          job.t_frame_s, self.control, self.caa_params)  # fmt: skip
+            state = step.state.control
             if in_order:
-                mem.control, mem.t_frame_s = state, job.t_frame_s
+                mem.control, mem.caa, mem.t_frame_s = state, step.state, job.t_frame_s
             cmd = velocity_command(state, self.control)
-            risk = window_risk(s, occupancy, self.caa_params) if occupancy is not None else None
             results.append(NavResult(
                 s=s, p=p, occupancy=occupancy,
                 command={"v_m_s": state.v_m_s, "theta_rad": state.theta_rad,
                          "forward_m_s": cmd.forward_m_s, "yaw_rate_rad_s": cmd.yaw_rate_rad_s,
-                         "window_risk": risk},
+                         "window_risk": step.risk, "caa_branch": step.branch},
                 timings_ms={"nav": t_nav, "depth": t_depth if i in depth_maps else 0.0,
                             "degage": t_degage},
                 batch_size=len(jobs),

@@ -126,7 +126,9 @@ _NAV_REPLY = {
             "required": ["v_m_s", "theta_rad", "forward_m_s", "yaw_rate_rad_s", "window_risk"],
             "properties": {"v_m_s": _NUMBER, "theta_rad": _NUMBER, "forward_m_s": _NUMBER,
                            "yaw_rate_rad_s": _NUMBER,
-                           "window_risk": {"type": "number", "nullable": True}},
+                           "window_risk": {"type": "number", "nullable": True},
+                           "caa_branch": {"type": "string",
+                                          "enum": ["follow", "gap", "slow", "closing", "stop"]}},
         },
         "timings_ms": {
             "type": "object",

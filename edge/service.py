@@ -254,6 +254,7 @@ def load_navigator(settings: EdgeSettings) -> EdgeNavigator:
     from navcore.caa import CaaParams, ControlParams
     from navcore.degage import DegageParams
     from navcore.navnet import default_weights, load_navnet
+    from navcore.steer import check_mode
 
     torch.set_num_threads(settings.torch_threads)
     navnet, _ = load_navnet(settings.navnet_weights or default_weights("gray"), in_channels=1)
@@ -279,6 +280,7 @@ def load_navigator(settings: EdgeSettings) -> EdgeNavigator:
         CaaParams(settings.drone_width_cols, settings.t_low, settings.t_high),
         DegageParams(d_low_m=settings.d_low_m, d_high_m=settings.d_high_m),
         ttl_s=settings.drone_state_ttl_s, max_drones=settings.max_drones,
+        caa_mode=check_mode(settings.caa),
     )  # fmt: skip
 
 

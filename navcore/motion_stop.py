@@ -6,7 +6,11 @@ occupancy window it heads into reads over ``t_high``: an obstacle nearer than DE
 the same check is made along the direction of the remaining motion: that direction, in
 the body frame, becomes the steering value whose occupancy window looks along it
 (``s = tan(bearing) / tan(HFOV / 2)``: image column of a pinhole camera), and the move is
-stopped when :func:`navcore.caa.window_risk` there is over ``t_high``.
+stopped when :func:`navcore.caa.window_risk` there is over ``t_high``. With our CAA
+(``steer``, :mod:`navcore.steer`) the last grids are passed too, and the move also stops
+when something closes in along it faster than the drone can stop from the move's speed:
+the same time-to-contact rule as in flight (a primitive is never steered into a gap: the
+model chose it, and a stop hands the choice back).
 
 The front camera sees only ±HFOV/2 around the heading: sideways, backward and vertical
 moves are outside its view and cannot be checked (``unseen``). Turns on the spot move
@@ -22,9 +26,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from navcore.caa import CaaParams, window_risk
+from navcore.caa import CaaParams, occupancy_window, window_risk
 from navcore.degage import DegageParams, occupancy_clearance_m
 from navcore.pose import Pose
+from navcore.steer import Grid, SteerParams, closing_ttc, stopping_time_s
 
 Status = Literal["clear", "stop", "turn", "unseen", "no_depth"]
 MIN_MOVE_M = 0.1  # less horizontal motion left than this: nothing to check
@@ -43,6 +48,7 @@ class MotionCheck:
     bearing_deg: float | None = None
     risk: float | None = None
     obstacle_m: float | None = None
+    ttc_s: float | None = None  # steer: the time-to-contact along the motion, s
 
 
 def motion_in_body(pose: Pose, target: Pose) -> tuple[float, float, float]:
@@ -71,10 +77,14 @@ def check_motion(
     caa_params: CaaParams | None = None,
     degage_params: DegageParams | None = None,
     min_move_m: float = MIN_MOVE_M,
+    grids: Sequence[Grid] | None = None,
+    speed_m_s: float = 0.0,
+    steer_params: SteerParams | None = None,
 ) -> MotionCheck:
     """CAA's stop along the motion from ``pose`` to ``target``, on the newest occupancy
-    grid (DEGAGE's, column 0 = left; None when there is none). Raises ValueError on a
-    non-finite grid."""
+    grid (DEGAGE's, column 0 = left; None when there is none). ``grids``: steer CAA's
+    last grids (:func:`navcore.steer.remember`), flown at ``speed_m_s``; None: the paper's
+    rule alone. Raises ValueError on a non-finite grid."""
     forward, right, up = motion_in_body(pose, target)
     if math.hypot(forward, right) < min_move_m:
         return MotionCheck("unseen" if abs(up) >= min_move_m else "turn")
@@ -88,7 +98,14 @@ def check_motion(
     prm = caa_params or CaaParams()
     risk = window_risk(s, occupancy, prm)
     status: Status = "stop" if risk > prm.t_high else "clear"
-    return MotionCheck(status, bearing, risk, occupancy_clearance_m(risk, dg))
+    ttc = None
+    if grids:
+        sp = steer_params or SteerParams(degage=dg)
+        window = occupancy_window(s, len(occupancy), prm.drone_width_cols + 2 * sp.flank_cols)
+        ttc = closing_ttc(grids, window, sp)
+        if ttc is not None and ttc < stopping_time_s(speed_m_s, sp):
+            status = "stop"
+    return MotionCheck(status, bearing, risk, occupancy_clearance_m(risk, dg), ttc)
 
 
 def stop_result(check: MotionCheck) -> dict[str, Any]:

@@ -183,6 +183,21 @@ def closing_ttc(grids: Sequence[Grid], window: slice, params: SteerParams) -> fl
     return float(np.min(c[closing] / rate[closing]))
 
 
+def remember(
+    grids: Sequence[Grid],
+    occupancy: Sequence[float] | np.ndarray,
+    t_s: float,
+    heading_rad: float = 0.0,
+    params: SteerParams | None = None,
+) -> tuple[Grid, ...]:
+    """``grids`` with this one added: the last ``history`` of them, none older than
+    ``history_max_age_s`` and none from a later time (a clock step back forgets them)."""
+    prm = params or SteerParams()
+    grid = Grid(t_s, heading_rad, clearance_of(np.asarray(occupancy), prm.degage))
+    kept = [g for g in grids if 0.0 < t_s - g.t_s <= prm.history_max_age_s]
+    return (*kept[-(prm.history - 1) :], grid)
+
+
 def find_gap(
     occupancy: np.ndarray,
     s: float,
@@ -251,9 +266,7 @@ def adjust(
     risk = window_risk(s, occ, cp)
     width = len(occ)
     f = focal_px(width, prm.degage.hfov_deg)
-    grid = Grid(t_s, heading, clearance_of(occ, prm.degage))
-    kept = [g for g in grids if t_s - g.t_s <= prm.history_max_age_s and g.t_s < t_s]
-    grids = (*kept[-(prm.history - 1) :], grid)
+    grids = remember(grids, occ, t_s, heading, prm)
     s_fly, factor, gap_bearing, branch = s, 1.0, None, "follow"
     if risk >= cp.t_low:
         prev_col = None
