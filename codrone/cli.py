@@ -54,6 +54,8 @@ def _add_companion(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--decision-log", help="JSON-lines decision log path")
     p.add_argument("--v-max", dest="v_max_m_s", type=float, help="V_max, m/s")
+    p.add_argument("--caa", choices=("paper", "steer"),
+                   help="CAA: the paper's (default) or ours (docs/caa-steer.md)")  # fmt: skip
     p.add_argument("--altitude", dest="cruise_altitude_m", type=float, help="cruise altitude, m")
     p.add_argument(
         "--autopilot-wait",
@@ -126,7 +128,8 @@ def _run_companion(args: argparse.Namespace) -> int:
     from runtime_kit.errors import EXIT_STARTUP_FAILED, StartupError
 
     keys = ("connection_url", "camera_url", "policy", "autostart", "flight_duration_s",
-            "decision_log", "v_max_m_s", "cruise_altitude_m", "autopilot_wait_s")  # fmt: skip
+            "decision_log", "v_max_m_s", "cruise_altitude_m", "autopilot_wait_s",
+            "caa")  # fmt: skip
     logger = logging.getLogger("codrone")
 
     async def run_then_arm_exit_guard() -> int:

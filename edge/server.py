@@ -27,6 +27,7 @@ def add_edge_arguments(p: argparse.ArgumentParser) -> None:
         help="depth backend: standin[:FILE], hf:MODEL_OR_FOLDER, onnx:FILE, none",
     )
     p.add_argument("--navnet-weights", help="NavNet weights file (default: shipped gray)")
+    p.add_argument("--caa", choices=("paper", "steer"), help="CAA: the paper's (default) or ours")
     p.add_argument("--batch-wait-ms", type=float, help="micro-batch wait budget, ms")
     p.add_argument("--max-batch", type=int, help="largest micro-batch")
     p.add_argument(
@@ -69,6 +70,7 @@ def run_edge_cli(args: argparse.Namespace) -> int:
         "batch_wait_ms",
         "max_batch",
         "access_log",
+        "caa",
     )
     try:
         settings = load_edge_settings(args.config, overrides={k: getattr(args, k) for k in keys})

@@ -41,16 +41,9 @@ from typing import Literal
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from navcore.caa import (
-    CaaParams,
-    ControlParams,
-    ControlState,
-    caa,
-    low_pass,
-    occupancy_window,
-    velocity_command,
-    window_risk,
-)
+# Through the module: the paper's functions stay the one place Algorithm 2 lives.
+from navcore import caa as paper
+from navcore.caa import CaaParams, ControlParams, ControlState, occupancy_window, window_risk
 from navcore.degage import DegageParams, focal_px
 
 Mode = Literal["paper", "steer"]
@@ -249,20 +242,20 @@ def adjust(
     cp = caa_params or CaaParams()
     dt = 0.0 if prev.t_s is None else t_s - prev.t_s
     grids = prev.grids if dt >= 0.0 else ()
-    yaw_rate = velocity_command(prev.control, control).yaw_rate_rad_s
+    yaw_rate = paper.velocity_command(prev.control, control).yaw_rate_rad_s
     heading = prev.heading_rad + yaw_rate * max(dt, 0.0)
     base = replace(prev, heading_rad=heading, t_s=t_s, grids=grids)
     if occupancy is None or len(occupancy) == 0:
-        return CaaStep(replace(base, control=low_pass(prev.control, s, p, control),
+        return CaaStep(replace(base, control=paper.low_pass(prev.control, s, p, control),
                                gap_bearing_rad=None), "follow", None, s)  # fmt: skip
     occ = np.asarray(occupancy, dtype=np.float64)
     if mode == "paper":
-        state = caa(prev.control, s, p, occ, control, cp)
+        state = paper.caa(prev.control, s, p, occ, control, cp)
         risk = window_risk(s, occ, cp)
         branch: Branch = "follow" if risk < cp.t_low else "stop" if risk > cp.t_high else "slow"
         return CaaStep(replace(base, control=state), branch, risk, s)
     check_mode(mode)
-    low_pass(prev.control, s, p, control)  # the network's outputs are checked first
+    paper.low_pass(prev.control, s, p, control)  # the network's outputs are checked first
     risk = window_risk(s, occ, cp)
     width = len(occ)
     f = focal_px(width, prm.degage.hfov_deg)
@@ -282,7 +275,7 @@ def adjust(
             factor, branch = 0.0, "stop"
         else:
             factor, branch = control.alpha, "slow"
-    state = low_pass(prev.control, s_fly, p, control)
+    state = paper.low_pass(prev.control, s_fly, p, control)
     v = state.v_m_s * factor
     ttc = closing_ttc(grids, occupancy_window(s_fly, width, cp.drone_width_cols
                                               + 2.0 * prm.flank_cols), prm)  # fmt: skip

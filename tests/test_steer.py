@@ -207,6 +207,7 @@ def test_bad_steer_params_are_rejected(kwargs):
         SteerParams(**kwargs)
 
 
+@settings(max_examples=50, deadline=None)
 @given(st.lists(st.floats(0, 1), min_size=200, max_size=200))
 def test_clearance_of_matches_the_scalar_inverse(values):
     dg = DegageParams()

@@ -81,6 +81,8 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--policy", default="navnet", help="companion navigation policy (navnet, sim-simple, ...)"
     )
+    p.add_argument("--caa", choices=("paper", "steer"), default="paper",
+                   help="CAA: the paper's or ours (docs/caa-steer.md)")  # fmt: skip
     p.add_argument("--no-edge", action="store_true", help="leave the edge out: onboard only")
     p.add_argument("--no-vlm", action="store_true", help="leave the VLM stand-in out")
     p.add_argument(
@@ -150,7 +152,7 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
         "--mavlink-port", str(mav_port), "--camera-port", str(cam_port),
         "--result", str(out / "bridge.json"), "--grace", "120", *world], out / "bridge.log",
     )  # fmt: skip
-    settings: dict[str, Any] = {}
+    settings: dict[str, Any] = {"caa": getattr(args, "caa", "paper")}
     token = secrets.token_hex(16)  # loopback only, but the edge is asked as on a network
     edge = None
     if use_edge:
@@ -158,7 +160,8 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
 
         open_link_shaper(trace or "", 0.0)  # a bad trace fails here, before anything starts
         edge_port = free_port(socket.SOCK_STREAM)
-        edge = Part("edge", ["edge", "--port", str(edge_port), "--depth", STANDIN_DEPTH],
+        edge = Part("edge", ["edge", "--port", str(edge_port), "--depth", STANDIN_DEPTH,
+                             "--caa", settings["caa"]],
                     out / "edge.log", env={"CODRONE_EDGE_TOKEN": token},
                     ready=http_ok(f"http://127.0.0.1:{edge_port}/readyz"))  # fmt: skip
         rtt_ms = float(getattr(args, "rtt_ms", 40.0))

@@ -1,6 +1,7 @@
 """``timeline.png``: a demo flight's decisions over time, in the layout of the paper's
 case study (Fig. 15): (a) bandwidth, (b) where NavNet ran (l: 0 onboard, 1 edge), (c) the
-JPEG quality sent (c), (d) the collision probability p, (e) depth asked for (o), and the
+JPEG quality sent (c), (d) the collision probability p, (e) depth asked for (o), then the
+CAA branch that acted (follow, gap, slow, closing, stop: :mod:`navcore.steer`), and the
 VLM sessions as shaded spans over every panel plus a row of their own."""
 
 from __future__ import annotations
@@ -17,12 +18,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from codrone.demo.report import parse_action  # noqa: E402
+from navcore.steer import BRANCHES  # noqa: E402
 
 GAP_S = 1.0  # decisions further apart than this are not joined by a line
 
 
 def _series(decisions: Sequence[dict[str, Any]], t0: float) -> dict[str, np.ndarray]:
-    t, w, loc, c, p, o = [], [], [], [], [], []
+    t, w, loc, c, p, o, a = [], [], [], [], [], [], []
     for d in decisions:
         if not isinstance(d.get("t_s"), (int, float)):
             continue
@@ -39,8 +41,10 @@ def _series(decisions: Sequence[dict[str, Any]], t0: float) -> dict[str, np.ndar
             o.append(float(lo_c[1]))
             c.append(float(lo_c[2]) if lo_c[2] is not None else math.nan)
         p.append(float(d.get("p", math.nan)))
+        branch = d.get("caa_branch")
+        a.append(float(BRANCHES.index(branch)) if branch in BRANCHES else math.nan)
     series = {k: np.asarray(v, dtype=float) for k, v in
-              {"t": t, "w": w, "l": loc, "c": c, "p": p, "o": o}.items()}  # fmt: skip
+              {"t": t, "w": w, "l": loc, "c": c, "p": p, "o": o, "a": a}.items()}  # fmt: skip
     # No decision is flown during a VLM session: break the lines there, not bridge them.
     gaps = np.flatnonzero(np.diff(series["t"]) > GAP_S) + 1
     if len(gaps):
@@ -62,8 +66,9 @@ def plot_timeline(
     s = _series(decisions, t0)
     spans = [(a - t0, b - t0) for a, b in vlm_spans]
     rows = [("bandwidth\n(Mbit/s)", "w"), ("l (0 onboard,\n1 edge)", "l"),
-            ("c (JPEG\nquality)", "c"), ("p", "p"), ("o (depth)", "o")]  # fmt: skip
-    fig, axes = plt.subplots(len(rows) + 1, 1, figsize=(9, 9), sharex=True)
+            ("c (JPEG\nquality)", "c"), ("p", "p"), ("o (depth)", "o"),
+            ("CAA\nbranch", "a")]  # fmt: skip
+    fig, axes = plt.subplots(len(rows) + 1, 1, figsize=(9, 10), sharex=True)
     for ax, (label, key) in zip(axes, rows, strict=False):
         y = s[key]
         if len(y) and not np.all(np.isnan(y)):
@@ -71,6 +76,10 @@ def plot_timeline(
                 ax.step(s["t"], y, where="post", color="#1565c0", lw=1)
                 ax.set_ylim(-0.15, 1.15)
                 ax.set_yticks([0, 1])
+            elif key == "a":
+                ax.step(s["t"], y, where="post", color="#1565c0", lw=1)
+                ax.set_yticks(range(len(BRANCHES)), BRANCHES, fontsize=7)
+                ax.set_ylim(-0.5, len(BRANCHES) - 0.5)
             elif key == "c":
                 ax.plot(s["t"], y, ".", ms=3, color="#1565c0")
                 ax.set_yticks([60, 80, 95])

@@ -29,7 +29,7 @@ PROVIDED_BY = {"scheduler": "the A2C scheduler", "trace": "the latency model and
                "vlm": "the VLM module", "vlm_stall": "the VLM module"}  # fmt: skip
 # Keywords the scheduled route reads (the rest of a spec's keywords go to fly()).
 SCHEDULED_KEYWORDS = ("scheduler", "trace", "rtt_ms", "profile", "edge_profile", "deadline_ms",
-                      "vlm", "vlm_stall")  # fmt: skip
+                      "vlm", "vlm_stall", "caa_mode")  # fmt: skip
 
 
 @dataclass(frozen=True)

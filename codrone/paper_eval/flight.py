@@ -147,7 +147,8 @@ def _fly_scheduled(spec: FlightSpec, world: Any, control: Any) -> dict[str, Any]
     try:
         record = fly_scheduled(world, scheduler, pipeline, control, spec.time_limit_s,
                                seed=spec.seed, trace=spec.trace or "", timeline=timeline,
-                               decision_hz=spec.decision_hz, vlm=vlm)  # fmt: skip
+                               decision_hz=spec.decision_hz, vlm=vlm,
+                               caa_mode=str(kw.get("caa_mode", "paper")))  # fmt: skip
     finally:
         if vlm is not None:
             vlm.close()

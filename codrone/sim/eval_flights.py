@@ -87,6 +87,9 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--nav-runtime", choices=("torch", "onnx"), default="torch",
                    help="what NavNet runs on (onnx: the shipped export, ~4x cheaper)")  # fmt: skip
+    p.add_argument("--caa", choices=("paper", "steer"), default="paper",
+                   help="CAA: the paper's (slow, stop) or ours (free-gap steering, closing "
+                        "rate; docs/caa-steer.md)")  # fmt: skip
     p.add_argument("--workers", type=int, default=2, help="flight processes")
     p.add_argument("--json", default=None, help="write records and aggregates here")
 
@@ -134,7 +137,7 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         try:
             record = fly_scheduled(world, scheduler, pipeline, control, job["time_limit"],
                                    seed=job["seed"], trace=job["trace"], timeline=timeline,
-                                   vlm=vlm)  # fmt: skip
+                                   vlm=vlm, caa_mode=job.get("caa", "paper"))  # fmt: skip
         finally:
             if vlm is not None:
                 vlm.close()
@@ -150,7 +153,8 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     vlm = _sim_vlm(job["vlm"], world, job["seed"], job["vlm_options"])
     try:
         record = fly(world, policy, control, time_limit_s=job["time_limit"],
-                     decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm)  # fmt: skip
+                     decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm,
+                     caa_mode=job.get("caa", "paper"))  # fmt: skip
     finally:
         if vlm is not None:
             vlm.close()
@@ -176,6 +180,7 @@ def run_flights(
     vlm_modes: tuple[str, ...] | list[str] = ("off",),
     vlm_options: dict[str, Any] | None = None,
     nav_runtime: str = "torch",
+    caa: str = "paper",
 ) -> dict[str, Any]:
     """Fly every (policy, VLM mode, speed, seed) — or, with ``schedulers``, every
     (scheduler, trace, speed, seed); return ``{"config", "runs": [...]}`` where each run has its
@@ -185,7 +190,8 @@ def run_flights(
     base = {"difficulty": difficulty, "time_limit": time_limit_s, "latency_ms": latency_ms,
             "rtt_ms": rtt_ms, "profile": profile, "edge_profile": edge_profile,
             "deadline_ms": deadline_ms, "timeline": timeline,
-            "vlm_options": dict(vlm_options or {}), "nav_runtime": nav_runtime}  # fmt: skip
+            "vlm_options": dict(vlm_options or {}), "nav_runtime": nav_runtime,
+            "caa": caa}  # fmt: skip
     if schedulers:
         groups = [(sch, tr, m) for sch in schedulers for tr in (traces or ["bw1"])
                   for m in vlm_modes]  # fmt: skip
@@ -222,7 +228,7 @@ def run_flights(
             runs.append(run)
     config = {"difficulty": difficulty, "seeds": seeds, "time_limit_s": time_limit_s,
               "decision_latency_ms": latency_ms, "decision_hz": 10.0, "nav_runtime": nav_runtime,
-              "vlm_options": dict(vlm_options or {})}  # fmt: skip
+              "vlm_options": dict(vlm_options or {}), "caa": caa}  # fmt: skip
     if schedulers:
         config.update(traces=traces, rtt_ms=rtt_ms, profile=profile, edge_profile=edge_profile,
                       deadline_ms=deadline_ms)  # fmt: skip
@@ -272,7 +278,7 @@ def run_eval_cli(args: argparse.Namespace) -> int:
         args.latency_ms, args.workers, schedulers=args.scheduler, traces=args.trace,
         rtt_ms=args.rtt_ms, profile=args.profile, edge_profile=args.edge_profile,
         deadline_ms=args.deadline_ms, timeline=bool(timeline_path), vlm_modes=args.vlm,
-        vlm_options=options, nav_runtime=args.nav_runtime,
+        vlm_options=options, nav_runtime=args.nav_runtime, caa=args.caa,
     )  # fmt: skip
     print(format_runs(result))
     if timeline_path:

@@ -10,8 +10,9 @@ companion's decision loop has (docs/scheduler.md):
 - **one inference in flight**: the next decision starts on the first camera frame
   captured at or after the previous command was flown (at most ``decision_hz``);
 - each decision: state ⟨θ, p, ap, w⟩ → scheduler → action → :class:`~codrone.sim.pipeline.
-  Pipeline` (where it runs, what it sees, how long it takes) → :func:`navcore.caa.caa` →
-  ``vehicle.set_velocity_body`` at the flown time.
+  Pipeline` (where it runs, what it sees, how long it takes) → CAA
+  (:func:`navcore.steer.adjust`: the paper's, or ours with ``caa_mode="steer"``, on the
+  frame's capture time) → ``vehicle.set_velocity_body`` at the flown time.
 
 QoN (Eq. 2, :mod:`navcore.qon`) is measured at the flown time on the newest render: the
 real ``t_delay``. The flight clock (and the time limit) starts when the takeoff ends;
@@ -26,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -36,6 +37,8 @@ from navcore import caa
 from navcore.frame import CameraFrame
 from navcore.qon import QonMeter
 from navcore.scheduler import Action, Scheduler, StateTracker
+from navcore.steer import CaaState, check_mode
+from navcore.steer import adjust as caa_adjust
 from sitl_bridge.camera import Frame
 from sitl_bridge.frames import yaw_ned_to_world
 from sitl_bridge.sim import END_STOPPED, END_TIME_LIMIT, SimConfig, SimCore
@@ -90,6 +93,11 @@ class FlightRecord:
     vlm_completion_tokens: int = 0
     vlm_triggers: dict = field(default_factory=dict)
     vlm_outcomes: dict = field(default_factory=dict)
+    # CAA: "paper" or "steer" (navcore.steer), decisions per branch that acted, and the
+    # nearest the drone came to an obstacle (m, 3-D to its box).
+    caa: str = "paper"
+    caa_branches: dict = field(default_factory=dict)
+    min_clearance_m: float = math.inf
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -112,6 +120,7 @@ class DecisionInfo:
     bandwidth_mbit_s: float | None
     depth_used: bool = False  # the flown decision had a depth map (DEGAGE occupancy)
     quality: int = 0  # the JPEG quality the frame crossed the link at; 0: not sent
+    caa_branch: str = "follow"  # CAA's branch: follow, gap, slow, closing, stop
 
 
 def to_camera_frame(frame: Frame) -> CameraFrame:
@@ -178,6 +187,7 @@ class SimFlight:
         link_offset_s: float = 0.0,
         observe=None,
         vlm: SimVlm | None = None,
+        caa_mode: str = "paper",
     ) -> None:
         if time_limit_s <= 0.0 or decision_hz <= 0.0:
             raise ValueError("time_limit_s and decision_hz must be > 0")
@@ -191,6 +201,9 @@ class SimFlight:
         take_off(self.sim, altitude_m)
         self.t0 = self.sim.t_s
         self.state = caa.ControlState()
+        self.caa_mode, self.caa_state = check_mode(caa_mode), CaaState()
+        self.branches: dict[str, int] = {}
+        self.min_clearance_m = math.inf
         self.tracker = StateTracker()
         self.qon = QonMeter()
         self.progress: deque[tuple[float, float]] = deque([(0.0, 0.0)])
@@ -224,6 +237,7 @@ class SimFlight:
         if result.frame is not None:
             self.frame = result.frame
         self.max_lat = max(self.max_lat, abs(self.truth.lateral_offset_m))
+        self.min_clearance_m = min(self.min_clearance_m, self.truth.nearest_obstacle_m)
         self.off_road_steps += abs(self.truth.lateral_offset_m) > self.sim.road.half_width_m
         t = self.t
         self.progress.append((t, self.truth.distance_m))
@@ -296,7 +310,10 @@ class SimFlight:
         if trigger is not None:
             self._vlm_session(trigger)
             return None if self.sim.done else self.decide_after_session()
-        self.state = caa.caa(self.state, d.s, d.p, d.occupancy, self.control, self.caa_params)
+        step = caa_adjust(self.caa_mode, replace(self.caa_state, control=self.state), d.s, d.p,
+                          d.occupancy, tc, self.control, self.caa_params)  # fmt: skip
+        self.caa_state, self.state = step.state, step.state.control
+        self.branches[step.branch] = self.branches.get(step.branch, 0) + 1
         cmd = caa.velocity_command(self.state, self.control)
         self.sim.vehicle.set_velocity_body(cmd.forward_m_s, 0.0, 0.0, cmd.yaw_rate_rad_s)
         x = self.qon.add(self.frame.depth_m, d.s)  # type: ignore[union-attr]
@@ -311,7 +328,7 @@ class SimFlight:
         sent = out.action.quality if out.action.where == "edge" else 0
         info = DecisionInfo(tc, self.t, out.e2e_s, out.where, out.action.label, out.reason,
                             d.s, d.p, x, x >= self.qon.eps_m, w, d.occupancy is not None,
-                            sent)  # fmt: skip
+                            sent, step.branch)  # fmt: skip
         self._wait_for_frame(self.t)
         self._read_bandwidth()
         return info
@@ -329,7 +346,7 @@ class SimFlight:
             self.in_session = False
         self.rescue_checks.append((self.t, self.truth.distance_m))
         # Navigation resumes from rest, with nothing in flight.
-        self.state = caa.ControlState()
+        self.state, self.caa_state = caa.ControlState(), CaaState()
         self.sim.vehicle.set_velocity_body(0.0, 0.0, 0.0, 0.0)
 
     def decide_after_session(self) -> DecisionInfo | None:
@@ -386,6 +403,9 @@ class SimFlight:
             vlm_completion_tokens=vs.completion_tokens if vs else 0,
             vlm_triggers=dict(vs.triggers) if vs else {},
             vlm_outcomes=dict(vs.outcomes) if vs else {},
+            caa=self.caa_mode,
+            caa_branches=dict(sorted(self.branches.items())),
+            min_clearance_m=float(self.min_clearance_m),
         )  # fmt: skip
 
     def close(self) -> None:
@@ -411,6 +431,7 @@ def fly(
     stop_progress_m: float = 1.0,
     caa_params: caa.CaaParams | None = None,
     vlm: SimVlm | str | None = None,
+    caa_mode: str = "paper",
 ) -> FlightRecord:
     """Fly a plain ``policy`` (onboard, a fixed ``decision_latency_s``, 0 by default)
     through ``world`` for up to ``time_limit_s`` sim seconds. A policy with an
@@ -427,14 +448,15 @@ def fly(
         try:
             return fly(world, policy, control, time_limit_s, decision_hz, decision_latency_s,
                        altitude_m, sim_config, stop_window_s, stop_progress_m, caa_params,
-                       owned)  # fmt: skip
+                       owned, caa_mode)  # fmt: skip
         finally:
             if owned is not None:
                 owned.close()
     pipeline = PolicyPipeline(policy, decision_latency_s)
     with SimFlight(world, pipeline, control, time_limit_s, decision_hz, altitude_m, sim_config,
                    stop_window_s, stop_progress_m, caa_params,
-                   observe=getattr(policy, "observe", None), vlm=vlm) as flight:  # fmt: skip
+                   observe=getattr(policy, "observe", None), vlm=vlm,
+                   caa_mode=caa_mode) as flight:  # fmt: skip
         while flight.decide(None) is not None:
             pass
         rec = flight.record(policy.name)
@@ -488,6 +510,10 @@ def aggregate(records: list[FlightRecord]) -> dict:
         "stops_by_kind": _count_kinds(records, END_STOPPED),
         "novel_ends": sum(r.end_obstacle_novel for r in records),
         "moving_ends": sum(r.end_obstacle_moving for r in records),
+        "moving_collisions": sum(r.end_reason == "collision" and r.end_obstacle_moving
+                                 for r in records),
+        "min_clearance_m": min(r.min_clearance_m for r in records),
+        "caa_branches": _sum_counts(r.caa_branches for r in records),
         "mean_off_road_s": sum(r.off_road_s for r in records) / len(records),
         "time_limit_share": sum(r.end_reason == END_TIME_LIMIT for r in records) / len(records),
         "vlm": _vlm_aggregate(records),
@@ -503,6 +529,14 @@ def aggregate(records: list[FlightRecord]) -> dict:
         out["actions"] = dict(sorted(shares.items()))
         out["edge_share"] = float(np.mean([r.edge_share for r in records]))
     return out
+
+
+def _sum_counts(counts) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for c in counts:
+        for k, n in c.items():
+            total[k] = total.get(k, 0) + n
+    return dict(sorted(total.items()))
 
 
 def _count_kinds(records: list[FlightRecord], reason: str) -> dict[str, int]:
