@@ -338,7 +338,7 @@ class SimFlight:
 
         assert self.vlm is not None
         executor = SimExecutor(self.sim, self.t0, self._step, lambda: self.frame, self.vlm.params,
-                               session_depth(self.pipeline))  # fmt: skip
+                               session_depth(self.pipeline), self.caa_mode)  # fmt: skip
         self.in_session = True
         try:
             self.vlm.session(trigger, executor)

@@ -20,8 +20,10 @@ of a move, the newest frame's occupancy from the flight's own depth source
 (:func:`session_depth`: the true depth for ``navnet+gtdepth``, the stand-in depth network
 for ``navnet+depth`` and for scheduled flights) is checked along the direction of the
 remaining motion; an obstacle inside the stop distance ends the move where the drone is,
-and the result says so. A flight without a depth source (``navnet``, ``expert``, …) has
-no stop: its results say so.
+and the result says so. With our CAA (``caa_mode="steer"``) the move also stops when
+something closes in along it faster than the drone can stop (the rule the flight's own
+CAA and the companion's executor use: :func:`navcore.motion_stop.check_motion`). A flight
+without a depth source (``navnet``, ``expert``, …) has no stop: its results say so.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from navcore.degage import DegageParams, DegageState, degage
 from navcore.invocation import InvocationParams, InvocationStrategy, Observation, risk_ahead
 from navcore.motion_stop import UNSEEN_NOTE, MotionCheck, check_motion, stop_result
 from navcore.pose import Pose, off_target, primitive_timeout_s
+from navcore.steer import Grid, remember
 from sitl_bridge.camera import Frame
 from sitl_bridge.sim import SimCore
 from sitl_bridge.world import WorldSpec
@@ -122,9 +125,12 @@ class SimExecutor:
         frame: Callable[[], Frame | None],
         params: SimVlmParams,
         depth: SessionDepth | None = None,
+        caa_mode: str = "paper",
     ) -> None:
         self.sim, self.t0, self._advance, self._frame, self.params = sim, t0, advance, frame, params
-        self.depth = depth
+        self.depth, self.caa_mode = depth, caa_mode
+        self._grids: tuple[Grid, ...] = ()  # steer: the last grids, flight-time stamped
+        self._grid_seq: int | None = None
         self.stops = 0  # moves cut short by an obstacle
 
     def now(self) -> float:
@@ -159,7 +165,12 @@ class SimExecutor:
     def _check(self, pose: Pose, target: Pose) -> MotionCheck:
         frame = self._frame()
         occ = self.depth.occupancy(frame) if self.depth is not None and frame else None
-        return check_motion(pose, target, occ)
+        if self.caa_mode != "steer" or occ is None or frame is None:
+            return check_motion(pose, target, occ)
+        if frame.seq != self._grid_seq:
+            self._grids = remember(self._grids, occ, frame.t_capture_s - self.t0)
+            self._grid_seq = frame.seq
+        return check_motion(pose, target, occ, grids=self._grids, speed_m_s=self.params.speed_m_s)
 
     async def execute(self, command: Command) -> str:
         q = self.params
