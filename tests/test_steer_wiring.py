@@ -146,3 +146,18 @@ async def test_executor_stop_uses_the_caa_setting(mode, status):
     ex = CompanionVlmExecutor(v, v, Camera(None), params, depth=ClosingDepth())
     result = json.loads(await ex.execute(Cmd("move_forward", 2.0, replace(START, north_m=2.0))))
     assert result["status"] == status
+
+
+def test_demo_timeline_reads_the_branch_and_the_demo_passes_the_setting_on(tmp_path):
+    import argparse
+
+    from codrone.demo.run import add_demo_arguments, plan_demo
+    from codrone.demo.timeline import _series
+
+    rows = [{"t_s": 1.0, "p": 0.1, "caa_branch": "gap"}, {"t_s": 1.1, "p": 0.1}]
+    assert _series(rows, 1.0)["a"][0] == 1.0 and np.isnan(_series(rows, 1.0)["a"][1])
+    parser = argparse.ArgumentParser()
+    add_demo_arguments(parser)
+    plan = plan_demo(parser.parse_args(["--caa", "steer", "--out", str(tmp_path)]))
+    assert 'caa = "steer"' in (tmp_path / "companion.toml").read_text()
+    assert plan.edge is not None and plan.edge.args[-2:] == ["--caa", "steer"]
