@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from navcore.invocation import InvocationParams
+from navcore.steer import MODES as CAA_MODES
 from runtime_kit.settings import SettingsError, check_numbers, load_layered, setting
 
 _INVOCATION = InvocationParams()  # the strategy's own defaults: named once, in the core
@@ -62,6 +63,7 @@ class CompanionSettings:
     v_max_m_s: float = setting(2.0, gt=0.0, le=50.0)
     alpha: float = setting(0.5, ge=0.0, lt=1.0)
     beta: float = setting(0.5, ge=0.0, lt=1.0)
+    caa: str = "paper"  # the paper's CAA, or "steer": ours (navcore.steer, docs/caa-steer.md)
     # 1/s, yaw rate per radian of steering angle
     yaw_rate_gain: float = setting(1.0, gt=0.0, le=100.0)
     max_yaw_rate_deg_s: float = setting(60.0, gt=0.0, le=1000.0)
@@ -91,6 +93,8 @@ class CompanionSettings:
         check_numbers(self)  # finite and in its field's range, every number
         if not self.stale_zero_s < self.stale_hold_s:
             raise SettingsError("stale_zero_s must be shorter than stale_hold_s")
+        if self.caa not in CAA_MODES:
+            raise SettingsError(f"caa must be one of {CAA_MODES}, got {self.caa!r}")
         if self.offload not in OFFLOAD_RULES:
             raise SettingsError(f"offload must be one of {OFFLOAD_RULES}, got {self.offload!r}")
         if self.scheduler and self.scheduler not in COMPANION_SCHEDULERS:

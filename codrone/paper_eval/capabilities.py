@@ -30,7 +30,7 @@ PROVIDED_BY = {"scheduler": "the A2C scheduler", "trace": "the latency model and
                "vlm_pilot": "the VLM module"}  # fmt: skip
 # Keywords the scheduled route reads (the rest of a spec's keywords go to fly()).
 SCHEDULED_KEYWORDS = ("scheduler", "trace", "rtt_ms", "profile", "edge_profile", "deadline_ms",
-                      "vlm", "vlm_stall", "vlm_pilot")  # fmt: skip
+                      "vlm", "vlm_stall", "vlm_pilot", "caa_mode")  # fmt: skip
 
 
 @dataclass(frozen=True)
