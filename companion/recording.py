@@ -1,0 +1,236 @@
+"""Flight recordings for Rerun's viewer (``.rrd``): what the drone saw and decided, on the
+flight's own clock.
+
+Optional: the ``viewer`` extra installs ``rerun-sdk``; without it :func:`require_rerun`
+raises :class:`RecordingUnavailable` with a one-line message naming the extra, and nothing
+here imports rerun until a recording is opened.
+
+:class:`RecordingWriter` maps one decision to named entities (the lab's simulated-time
+recorder uses it too, so both kinds of flight read the same in the viewer):
+
+- ``camera/gray`` (the frame NavNet saw), ``camera/rgb`` (the frame sent for depth);
+- ``edge/depth`` (the depth map, metres), ``edge/occupancy`` (DEGAGE's grid) and
+  ``edge/occupancy_window`` (the same grid inside CAA's window, zero outside);
+- ``nav/s``, ``nav/p``, ``nav/v``, ``nav/yaw_rate`` and ``latency/e2e_ms``;
+- ``scheduler/action`` (⟨l, o, c⟩ as text), ``scheduler/bandwidth_mbit_s``,
+  ``scheduler/quality``; ``caa/window_risk`` and ``caa/branch`` when there are;
+- ``vlm/sessions`` and ``vlm/calls`` (text);
+- ``world/road``, ``world/obstacles``, ``world/drone`` and ``world/path`` (3-D, world
+  frame: x north, y west, z up); ``flight/end``.
+
+:class:`BackgroundRecorder` is the real-time companion's: the decision loop only puts a
+decision on a bounded queue (dropping, never blocking, when the queue is full); a thread
+of its own encodes and writes.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+TIMELINE = "flight_time"
+EXTRA_MESSAGE = (
+    "recording needs the viewer extra: pip install 'codrone[viewer]' (rerun-sdk)"
+)
+JPEG_QUALITY = 80  # camera frames are stored JPEG-compressed: a flight stays small
+DEPTH_SCALE = 1000  # depth stored as uint16 millimetres
+ENTITIES = (
+    "camera/gray", "camera/rgb", "edge/depth", "edge/occupancy", "edge/occupancy_window",
+    "nav/s", "nav/p", "nav/v", "nav/yaw_rate", "latency/e2e_ms", "scheduler/action",
+    "scheduler/bandwidth_mbit_s", "scheduler/quality", "caa/window_risk", "caa/branch",
+    "vlm/sessions", "vlm/calls", "world/road", "world/obstacles", "world/drone",
+    "world/path", "flight/end",
+)  # fmt: skip
+
+
+class RecordingUnavailable(RuntimeError):
+    """rerun-sdk is not installed (the ``viewer`` extra)."""
+
+
+def require_rerun() -> Any:
+    """The ``rerun`` module; raises RecordingUnavailable (one line) without the extra."""
+    try:
+        import rerun
+    except ImportError as exc:
+        raise RecordingUnavailable(EXTRA_MESSAGE) from exc
+    return rerun
+
+
+class RecordingWriter:
+    """One flight's ``.rrd`` file. Times are seconds on the flight's clock (the
+    ``flight_time`` timeline). Not thread-safe: one writer thread."""
+
+    def __init__(self, path: str | Path, recording_id: str, application_id: str = "codrone"):
+        rr = require_rerun()
+        self.rr, self.path = rr, Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        self.rec.save(str(self.path))
+        self.frames = 0
+        self._path_xyz: list[Sequence[float]] = []
+
+    def _at(self, t_s: float) -> None:
+        self.rec.set_time(TIMELINE, duration=float(t_s))
+
+    def world(
+        self,
+        centreline_xy: Sequence[Sequence[float]],
+        road_width_m: float,
+        obstacles: Sequence[tuple[Sequence[float], Sequence[float], float, str]] = (),
+    ) -> None:
+        """The road (centre and both edges) and obstacles ((x, y, z) centre, (sx, sy, sz)
+        full size, yaw rad, kind) as static 3-D entities."""
+        rr = self.rr
+        line = np.asarray(centreline_xy, dtype=np.float64).reshape(-1, 2)
+        if len(line) >= 2:
+            d = np.gradient(line, axis=0)
+            n = np.stack([-d[:, 1], d[:, 0]], axis=1)
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+            half = road_width_m / 2.0
+            strips = [np.column_stack([xy, np.zeros(len(xy))])
+                      for xy in (line, line + half * n, line - half * n)]  # fmt: skip
+            self.rec.log("world/road", rr.LineStrips3D(strips, colors=[(90, 90, 90)]),
+                         static=True)  # fmt: skip
+        if obstacles:
+            self.rec.log("world/obstacles", rr.Boxes3D(
+                centers=[o[0] for o in obstacles],
+                half_sizes=[[v / 2.0 for v in o[1]] for o in obstacles],
+                rotation_axis_angles=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=o[2])
+                                      for o in obstacles],
+                labels=[o[3] for o in obstacles], colors=[(200, 120, 40)]), static=True)
+
+    def decision(
+        self,
+        t_s: float,
+        *,
+        s: float,
+        p: float,
+        v_m_s: float,
+        yaw_rate_rad_s: float,
+        e2e_ms: float | None,
+        action: str = "",
+        quality: int = 0,
+        bandwidth_mbit_s: float | None = None,
+        gray: np.ndarray | None = None,
+        rgb: np.ndarray | None = None,
+        depth_m: np.ndarray | None = None,
+        occupancy: np.ndarray | None = None,
+        window: slice | None = None,
+        window_risk: float | None = None,
+        caa_branch: str | None = None,
+        position_xyz: Sequence[float] | None = None,
+    ) -> None:
+        """One flown decision: ``gray`` is the frame NavNet saw (its row counts the
+        recording's frames), ``rgb`` the one sent for depth."""
+        rr, rec = self.rr, self.rec
+        self._at(t_s)
+        if gray is not None:
+            rec.log("camera/gray", rr.Image(gray).compress(JPEG_QUALITY))
+            self.frames += 1
+        if rgb is not None:
+            rec.log("camera/rgb", rr.Image(rgb, color_model="RGB").compress(JPEG_QUALITY))
+        if depth_m is not None:
+            mm = np.clip(np.nan_to_num(depth_m, nan=0.0, posinf=0.0), 0.0, 65.0) * DEPTH_SCALE
+            rec.log("edge/depth", rr.DepthImage(mm.astype(np.uint16), meter=DEPTH_SCALE))
+        if occupancy is not None:
+            occ = np.asarray(occupancy, dtype=np.float32)
+            rec.log("edge/occupancy", rr.BarChart(occ))
+            if window is not None:
+                inside = np.zeros_like(occ)
+                inside[window] = occ[window]
+                rec.log("edge/occupancy_window", rr.BarChart(inside, color=(220, 60, 60)))
+        for name, value in (("nav/s", s), ("nav/p", p), ("nav/v", v_m_s),
+                            ("nav/yaw_rate", yaw_rate_rad_s), ("latency/e2e_ms", e2e_ms),
+                            ("scheduler/bandwidth_mbit_s", bandwidth_mbit_s),
+                            ("scheduler/quality", float(quality)),
+                            ("caa/window_risk", window_risk)):  # fmt: skip
+            if value is not None and np.isfinite(value):
+                rec.log(name, rr.Scalars(float(value)))
+        rec.log("scheduler/action", rr.TextLog(action or "onboard"))
+        if caa_branch:
+            rec.log("caa/branch", rr.TextLog(str(caa_branch)))
+        if position_xyz is not None:
+            rec.log("world/drone", rr.Points3D([position_xyz], radii=0.3, colors=[(30, 90, 220)]))
+            self._path_xyz.append(tuple(float(v) for v in position_xyz))
+
+    def vlm(self, t_s: float, entity: str, text: str, level: str = "INFO") -> None:
+        """A VLM line: ``entity`` ``sessions`` (trigger, verdict, outcome) or ``calls``."""
+        self._at(t_s)
+        self.rec.log(f"vlm/{entity}", self.rr.TextLog(text, level=level))
+
+    def end(self, t_s: float, reason: str, path_xyz: Sequence[Sequence[float]] | None = None):
+        """The end reason, and the flown path (the decisions' positions unless given)."""
+        self._at(t_s)
+        self.rec.log("flight/end", self.rr.TextLog(f"end: {reason}", level="WARN"))
+        points = list(path_xyz) if path_xyz is not None else self._path_xyz
+        if len(points) >= 2:
+            self.rec.log("world/path", self.rr.LineStrips3D([points], colors=[(30, 90, 220)]),
+                         static=True)  # fmt: skip
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+class BackgroundRecorder:
+    """The decision loop's side: :meth:`submit` puts a call on a bounded queue and
+    returns at once; a full queue drops it (counted in ``dropped``), never blocks. One
+    thread runs the calls on a :class:`RecordingWriter`. ``submit_s`` totals the time
+    spent in :meth:`submit` (what recording costs the decision loop)."""
+
+    def __init__(self, writer: RecordingWriter, maxsize: int = 64) -> None:
+        self.writer = writer
+        self.queue: queue.Queue[tuple[Callable[..., None], tuple, dict] | None] = queue.Queue(
+            maxsize
+        )
+        self.submitted = self.dropped = self.failed = 0
+        self.submit_s = 0.0
+        self._thread = threading.Thread(target=self._run, name="recording", daemon=True)
+        self._thread.start()
+
+    def submit(self, method: str, *args: Any, **kwargs: Any) -> bool:
+        """Queue ``writer.<method>(*args, **kwargs)``; False when dropped."""
+        t0 = time.perf_counter()
+        try:
+            self.queue.put_nowait((getattr(self.writer, method), args, kwargs))
+            self.submitted += 1
+            return True
+        except queue.Full:
+            self.dropped += 1
+            return False
+        finally:
+            self.submit_s += time.perf_counter() - t0
+
+    def _run(self) -> None:
+        while (item := self.queue.get()) is not None:
+            fn, args, kwargs = item
+            try:
+                fn(*args, **kwargs)
+            except Exception as exc:  # a bad frame must not end the recording
+                self.failed += 1
+                if self.failed == 1:
+                    log.warning("recording: %s (further failures counted)", exc)
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Write what is queued (bounded by ``timeout_s``), then close the file."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                self.queue.put(None, timeout=0.1)
+                break
+            except queue.Full:
+                continue
+        self._thread.join(max(0.0, deadline - time.monotonic()))
+        self.writer.close()
+        if self.dropped or self.failed:
+            log.warning("recording %s: %d decisions dropped, %d failed", self.writer.path,
+                        self.dropped, self.failed)  # fmt: skip
