@@ -11,6 +11,7 @@ codrone bench edge  N simulated drones against a local edge: throughput, latency
 codrone train       make the navigation dataset, train NavNet, evaluate it offline
 codrone eval        closed-loop flights in simulated time; `eval paper`: the paper's evaluation
 codrone vlm-standin the VLM stand-in endpoint (a map pilot, not a VLM) for SITL and CI
+codrone view        Rerun's web viewer for a flight recording (.rrd) on 127.0.0.1
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from codrone import __version__
+from companion.recording import RecordingUnavailable
 
 
 def _setup_logging(level: str) -> None:
@@ -215,6 +217,15 @@ def _add_vlm_standin(sub: argparse._SubParsersAction, selected: str | None) -> N
 
         add_standin_arguments(p)
         p.set_defaults(func=run_standin_cli)
+
+
+def _add_view(sub: argparse._SubParsersAction, selected: str | None) -> None:
+    p = sub.add_parser("view", help="Rerun's web viewer for a flight recording (.rrd)")
+    if _wanted("view", selected):
+        from codrone.record.view import add_view_arguments, run_view_cli
+
+        add_view_arguments(p)
+        p.set_defaults(func=run_view_cli)
 
 
 def _world_difficulties(command: str, selected: str | None) -> tuple[str, ...] | None:
@@ -428,6 +439,7 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     _add_train(sub, selected)
     _add_eval(sub, selected)
     _add_vlm_standin(sub, selected)
+    _add_view(sub, selected)
     return parser
 
 
@@ -441,6 +453,7 @@ EXTRA_FOR_COMMAND = {
     "train": "lab",
     "eval": "lab",
     "vlm-standin": "lab",  # the map pilot reads the simulator's worlds
+    "view": "viewer",
 }
 _OUR_PACKAGES = frozenset(
     {"navcore", "runtime_kit", "camera_wire", "companion", "edge", "cloud_tools", "sitl_bridge",
@@ -469,6 +482,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.argv = argv  # for reports that print the command that made them
         _setup_logging(args.log_level)
         return int(args.func(args) or 0)
+    except RecordingUnavailable as exc:  # --record / view without the viewer extra
+        print(f"codrone {command}: {exc}", file=sys.stderr)
+        return 2
     except ModuleNotFoundError as exc:
         message = missing_extra_message(command, exc)
         if message is None:

@@ -65,6 +65,25 @@ def require_rerun() -> Any:
     return rerun
 
 
+def layout(rr: Any) -> Any:
+    """The viewer's panels: what the drone saw, what the edge made of it, the numbers on one
+    timeline, the flight in 3-D and the text logs."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(rrb.Horizontal(
+        rrb.Vertical(rrb.Spatial2DView(origin="camera/gray", name="camera (NavNet)"),
+                     rrb.Spatial2DView(origin="edge/depth", name="depth")),
+        rrb.Vertical(rrb.BarChartView(origin="edge/occupancy", name="occupancy (DEGAGE)"),
+                     rrb.BarChartView(origin="edge/occupancy_window", name="CAA window"),
+                     rrb.Spatial2DView(origin="camera/rgb", name="camera (sent for depth)")),
+        rrb.Vertical(rrb.TimeSeriesView(origin="nav", name="s, p, v, yaw rate"),
+                     rrb.TimeSeriesView(origin="latency", name="e2e latency, ms"),
+                     rrb.TimeSeriesView(origin="scheduler", name="scheduler")),
+        rrb.Vertical(rrb.Spatial3DView(origin="world", name="flight"),
+                     rrb.TextLogView(origin="/", name="actions, VLM, end")),
+    ), collapse_panels=True)  # fmt: skip
+
+
 class RecordingWriter:
     """One flight's ``.rrd`` file. Times are seconds on the flight's clock (the
     ``flight_time`` timeline). Not thread-safe: one writer thread."""
@@ -74,7 +93,7 @@ class RecordingWriter:
         self.rr, self.path = rr, Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        self.rec.save(str(self.path))
+        self.rec.save(str(self.path), default_blueprint=layout(rr))
         self.frames = 0
         self._path_xyz: list[Sequence[float]] = []
 

@@ -2,7 +2,7 @@
 # Each machine's install, checked: a fresh venv per runtime with only its extra, from the
 # local wheel, then its command's --help and a start-up import. Proves that the drone's
 # companion installs without PyBullet, matplotlib or transformers, and the edge without
-# PyBullet or MAVSDK.
+# PyBullet or MAVSDK; neither installs Rerun (the viewer extra).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-python3.11}
@@ -28,5 +28,5 @@ check() {  # extra, command, importable module, modules that must be absent...
        "($(du -sm "$venv" | cut -f1) MB, $((SECONDS - start)) s)"
 }
 
-check companion companion companion.app pybullet matplotlib transformers pymavlink
-check edge edge edge.service pybullet mavsdk matplotlib
+check companion companion companion.app pybullet matplotlib transformers pymavlink rerun
+check edge edge edge.service pybullet mavsdk matplotlib rerun

@@ -89,6 +89,8 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
                    help="what NavNet runs on (onnx: the shipped export, ~4x cheaper)")  # fmt: skip
     p.add_argument("--workers", type=int, default=2, help="flight processes")
     p.add_argument("--json", default=None, help="write records and aggregates here")
+    p.add_argument("--record", default=None, metavar="DIR",
+                   help="one Rerun recording (.rrd) per flight in DIR (the viewer extra)")
 
 
 def _sim_vlm(mode: str, world, seed: int, options: dict[str, Any]):
@@ -106,6 +108,15 @@ def _sim_vlm(mode: str, world, seed: int, options: dict[str, Any]):
         error_rate=options.get("error_rate", 0.0),
     )
     return sim_vlm_named(mode, world, seed, params)
+
+
+def _record_path(job: dict[str, Any]) -> Path:
+    """The flight's recording: DIR/<policy or scheduler>[-<trace>]-<vlm>-v<speed>-s<seed>.rrd"""
+    from codrone.record.sim import flight_name
+
+    parts = [job.get("scheduler") or job["policy"], job.get("trace", ""), job.get("vlm", "off"),
+             f"v{job['speed']:g}", f"s{job['seed']}"]  # fmt: skip
+    return Path(job["record"]) / (flight_name("-".join(p for p in parts if p)) + ".rrd")
 
 
 def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
@@ -132,9 +143,16 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         timeline: list | None = [] if job.get("timeline") else None
         vlm = _sim_vlm(job.get("vlm", "off"), world, job["seed"], job["vlm_options"])
         try:
-            record = fly_scheduled(world, scheduler, pipeline, control, job["time_limit"],
-                                   seed=job["seed"], trace=job["trace"], timeline=timeline,
-                                   vlm=vlm)  # fmt: skip
+            if job.get("record"):
+                from codrone.record.sim import fly_recorded
+
+                record = fly_recorded(_record_path(job), world, scheduler, pipeline, control,
+                                      job["time_limit"], seed=job["seed"], trace=job["trace"],
+                                      timeline=timeline, vlm=vlm)  # fmt: skip
+            else:
+                record = fly_scheduled(world, scheduler, pipeline, control, job["time_limit"],
+                                       seed=job["seed"], trace=job["trace"], timeline=timeline,
+                                       vlm=vlm)  # fmt: skip
         finally:
             if vlm is not None:
                 vlm.close()
@@ -149,8 +167,17 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         policy = make_sim_policy(_REGISTRY_NAME[name], job["nav_runtime"])
     vlm = _sim_vlm(job["vlm"], world, job["seed"], job["vlm_options"])
     try:
-        record = fly(world, policy, control, time_limit_s=job["time_limit"],
-                     decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm)  # fmt: skip
+        if job.get("record"):
+            from codrone.record.sim import fly_recorded
+            from codrone.sim.pipeline import PolicyPipeline
+
+            record = fly_recorded(_record_path(job), world, None,
+                                  PolicyPipeline(policy, job["latency_ms"] / 1e3), control,
+                                  job["time_limit"], policy_name=policy.name, vlm=vlm,
+                                  observe=getattr(policy, "observe", None))  # fmt: skip
+        else:
+            record = fly(world, policy, control, time_limit_s=job["time_limit"],
+                         decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm)  # fmt: skip
     finally:
         if vlm is not None:
             vlm.close()
@@ -176,6 +203,7 @@ def run_flights(
     vlm_modes: tuple[str, ...] | list[str] = ("off",),
     vlm_options: dict[str, Any] | None = None,
     nav_runtime: str = "torch",
+    record_dir: str | None = None,
 ) -> dict[str, Any]:
     """Fly every (policy, VLM mode, speed, seed) — or, with ``schedulers``, every
     (scheduler, trace, speed, seed); return ``{"config", "runs": [...]}`` where each run has its
@@ -185,7 +213,12 @@ def run_flights(
     base = {"difficulty": difficulty, "time_limit": time_limit_s, "latency_ms": latency_ms,
             "rtt_ms": rtt_ms, "profile": profile, "edge_profile": edge_profile,
             "deadline_ms": deadline_ms, "timeline": timeline,
-            "vlm_options": dict(vlm_options or {}), "nav_runtime": nav_runtime}  # fmt: skip
+            "vlm_options": dict(vlm_options or {}), "nav_runtime": nav_runtime,
+            "record": record_dir}  # fmt: skip
+    if record_dir:
+        from companion.recording import require_rerun
+
+        require_rerun()  # before any flight: one line naming the extra
     if schedulers:
         groups = [(sch, tr, m) for sch in schedulers for tr in (traces or ["bw1"])
                   for m in vlm_modes]  # fmt: skip
@@ -272,9 +305,11 @@ def run_eval_cli(args: argparse.Namespace) -> int:
         args.latency_ms, args.workers, schedulers=args.scheduler, traces=args.trace,
         rtt_ms=args.rtt_ms, profile=args.profile, edge_profile=args.edge_profile,
         deadline_ms=args.deadline_ms, timeline=bool(timeline_path), vlm_modes=args.vlm,
-        vlm_options=options, nav_runtime=args.nav_runtime,
+        vlm_options=options, nav_runtime=args.nav_runtime, record_dir=args.record,
     )  # fmt: skip
     print(format_runs(result))
+    if args.record:
+        print(f"recordings written to {args.record}/ (open one: codrone view FILE.rrd)")
     if timeline_path:
         Path(timeline_path).parent.mkdir(parents=True, exist_ok=True)
         with open(timeline_path, "w") as fh:
