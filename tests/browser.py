@@ -55,15 +55,15 @@ def colourful(png: bytes, min_colours: int = 400) -> bool:
 async def _screenshot(binary: str, url: str, size: tuple[int, int], timeout_s: float,
                       ready: Callable[[bytes], bool], settle_s: float) -> bytes:  # fmt: skip
     profile = Path(tempfile.mkdtemp(prefix="codrone-chromium-"))
-    proc = subprocess.Popen([binary, *FLAGS, f"--user-data-dir={profile}",
-                             f"--window-size={size[0]},{size[1]}", "about:blank"],
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = await asyncio.create_subprocess_exec(
+        binary, *FLAGS, f"--user-data-dir={profile}", f"--window-size={size[0]},{size[1]}",
+        "about:blank", stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)  # fmt: skip
     deadline = time.monotonic() + timeout_s
     try:
         port_file = profile / "DevToolsActivePort"
         while not port_file.exists() or not port_file.read_text().strip():
-            if time.monotonic() > deadline or proc.poll() is not None:
+            if time.monotonic() > deadline or proc.returncode is not None:
                 raise TimeoutError("chromium did not open its DevTools port")
             await asyncio.sleep(0.1)
         port = int(port_file.read_text().split()[0])
@@ -98,14 +98,17 @@ async def _screenshot(binary: str, url: str, size: tuple[int, int], timeout_s: f
     finally:
         proc.terminate()
         try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
+            await asyncio.wait_for(proc.wait(), 10.0)
+        except TimeoutError:
             proc.kill()
+            await proc.wait()
         shutil.rmtree(profile, ignore_errors=True)
 
 
-def screenshot(url: str, size: tuple[int, int] = (1400, 900), timeout_s: float = 90.0,
-               ready: Callable[[bytes], bool] = colourful, settle_s: float = 4.0) -> bytes:  # fmt: skip
+def screenshot(
+    url: str, size: tuple[int, int] = (1400, 900), timeout_s: float = 90.0,
+    ready: Callable[[bytes], bool] = colourful, settle_s: float = 4.0,
+) -> bytes:  # fmt: skip
     """A PNG of ``url`` once ``ready`` says it has drawn (or the last one at the bound)."""
     binary = chromium_path()
     if binary is None:

@@ -57,10 +57,10 @@ def serve(
     while time.monotonic() < deadline:
         if proc.poll() is not None:
             raise RuntimeError(f"the viewer stopped at start (exit code {proc.returncode})")
-        with contextlib.suppress(urllib.error.URLError, OSError):
-            with urllib.request.urlopen(f"http://{HOST}:{web_port}/", timeout=1.0) as r:
-                if r.status == 200:
-                    return proc
+        with (contextlib.suppress(urllib.error.URLError, OSError),
+              urllib.request.urlopen(f"http://{HOST}:{web_port}/", timeout=1.0) as r):
+            if r.status == 200:
+                return proc
         time.sleep(0.2)
     stop(proc)
     raise TimeoutError(f"the viewer did not answer on port {web_port} in {START_TIMEOUT_S:.0f} s")
