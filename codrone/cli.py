@@ -55,6 +55,8 @@ def _add_companion(sub: argparse._SubParsersAction) -> None:
         help="land after this many seconds of navigation (0: never)",
     )
     p.add_argument("--decision-log", help="JSON-lines decision log path")
+    p.add_argument("--record", default=None, metavar="FILE",
+                   help="also record every decision to a Rerun .rrd file (the viewer extra)")
     p.add_argument("--v-max", dest="v_max_m_s", type=float, help="V_max, m/s")
     p.add_argument("--altitude", dest="cruise_altitude_m", type=float, help="cruise altitude, m")
     p.add_argument(
@@ -135,14 +137,24 @@ def _run_companion(args: argparse.Namespace) -> int:
         # Built inside the loop: the app owns asyncio objects.
         settings = load_settings(args.config, overrides={k: getattr(args, k) for k in keys})
         vlm, invocation = _vlm_for_companion(args)
-        app = CompanionApp(settings, vlm=vlm, invocation=invocation)
-        code = await app.run()
+        try:
+            app = CompanionApp(settings, vlm=vlm, invocation=invocation)
+            app.loop.recorder = recorder
+            code = await app.run()
+        finally:
+            if recorder is not None:  # every decision logged is queued by now
+                recorder.close()
         # The vehicle is safe and the logs are closed. If a MAVSDK call stuck in a worker
         # thread would keep the interpreter from exiting, exit anyway: a service that
         # never exits cannot be restarted by systemd.
         _exit_guard(code, after_s=10.0)
         return code
 
+    recorder = None
+    if getattr(args, "record", None):  # refused here, before anything starts, without rerun
+        from companion.recording import CompanionRecorder
+
+        recorder = CompanionRecorder(args.record)
     # The process boundary for start-up failures: one line, exit 2. What the app had
     # started is already closed when StartupError reaches here.
     try:

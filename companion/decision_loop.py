@@ -27,6 +27,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -84,6 +85,8 @@ class DecisionLoop:
         self.paused = False  # a VLM session holds the stream: decisions are not flown
         # Called with each flown decision (the VLM module's invocation strategy listens).
         self.on_flown: Callable[[NavDecision], None] | None = None
+        # companion.recording.CompanionRecorder (--record): gets each decision the log gets.
+        self.recorder: Any = None
         self.stats = LoopStats()
         self._state = ControlState()
         self._executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy")
@@ -249,3 +252,5 @@ class DecisionLoop:
                 **extra,
             )
         )
+        if self.recorder is not None:  # queues and returns: never blocks the loop
+            self.recorder.decision(frame, decision, command, latency_ms, extra)

@@ -181,6 +181,32 @@ class RecordingWriter:
             rec.log("world/drone", rr.Points3D([position_xyz], radii=0.3, colors=[(30, 90, 220)]))
             self._path_xyz.append(tuple(float(v) for v in position_xyz))
 
+    def decision_from_frame(
+        self, t_s: float, rgb: np.ndarray, depth_m: np.ndarray | None, s: float, p: float,
+        occupancy: np.ndarray | None, v_m_s: float, yaw_rate_rad_s: float,
+        e2e_ms: float | None, extra: dict[str, Any],
+    ) -> None:  # fmt: skip
+        """A companion decision (its decision-log fields in ``extra``): the gray frame is
+        made here, off the decision loop."""
+        import cv2
+
+        window = None
+        if occupancy is not None and len(occupancy):
+            from navcore.caa import CaaParams, occupancy_window
+
+            window = occupancy_window(s, len(occupancy), CaaParams().drone_width_cols)
+        action = extra.get("action") or extra.get("source") or "onboard"
+        if extra.get("offload_reason"):
+            action += f">{extra['offload_reason']}"
+        self.decision(
+            t_s, s=s, p=p, v_m_s=v_m_s, yaw_rate_rad_s=yaw_rate_rad_s, e2e_ms=e2e_ms,
+            action=f"{action} ({extra.get('source', 'onboard')})",
+            bandwidth_mbit_s=extra.get("bandwidth_mbit_s"),
+            gray=cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), rgb=rgb if occupancy is not None else None,
+            depth_m=depth_m, occupancy=occupancy, window=window,
+            window_risk=extra.get("window_risk"), caa_branch=extra.get("caa_branch"),
+        )  # fmt: skip
+
     def vlm(self, t_s: float, entity: str, text: str, level: str = "INFO") -> None:
         """A VLM line: ``entity`` ``sessions`` (trigger, verdict, outcome) or ``calls``."""
         self._at(t_s)
@@ -253,3 +279,27 @@ class BackgroundRecorder:
         if self.dropped or self.failed:
             log.warning("recording %s: %d decisions dropped, %d failed", self.writer.path,
                         self.dropped, self.failed)  # fmt: skip
+
+
+class CompanionRecorder:
+    """The real-time companion's recording (``codrone companion --record FILE``): each
+    decision, as the decision log gets it, goes to a :class:`BackgroundRecorder`; the
+    frame's gray conversion and the encoding run on the recording thread. The flight
+    clock is wall time since the first recorded frame's capture."""
+
+    def __init__(self, path: str | Path, maxsize: int = 64) -> None:
+        self.background = BackgroundRecorder(RecordingWriter(path, Path(path).stem), maxsize)
+        self._t0: float | None = None
+
+    def decision(self, frame: Any, decision: Any, command: Any, latency_ms: float | None,
+                 extra: dict[str, Any]) -> None:  # fmt: skip
+        """Called on the decision loop: queue the decision (never blocks)."""
+        if self._t0 is None:
+            self._t0 = frame.t_capture_s
+        self.background.submit("decision_from_frame", frame.t_capture_s - self._t0,
+                               frame.rgb, getattr(frame, "depth_m", None), decision.s,
+                               decision.p, decision.occupancy, command.forward_m_s,
+                               command.yaw_rate_rad_s, latency_ms, extra)  # fmt: skip
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        self.background.close(timeout_s)
