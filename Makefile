@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/codrone demo --out out/demo $(DEMO_ARGS)
+	$(BIN)/codrone demo --out out/demo --record $(DEMO_ARGS)
 
 # ruff, then the layers of docs/ARCHITECTURE.md (import-linter contracts in pyproject.toml).
 lint: $(STAMP)

@@ -27,6 +27,7 @@ import logging
 import secrets
 import signal
 import socket
+import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -101,6 +102,18 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> None:
         help="companion's own flight duration, s (0: until the bridge's episode ends)",
     )
     p.add_argument("--out", default="out/demo", help="output folder")
+    p.add_argument(
+        "--record", nargs="?", const="", default=None, metavar="FILE",
+        help="record the flight for Rerun's viewer (default OUT/flight.rrd; the viewer extra)",
+    )  # fmt: skip
+
+
+def record_path(args: argparse.Namespace) -> Path | None:
+    """Where the demo's recording goes (None: not recorded)."""
+    record = getattr(args, "record", None)
+    if record is None:
+        return None
+    return Path(record) if record else Path(args.out) / "flight.rrd"
 
 
 @dataclass
@@ -136,7 +149,7 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("bridge.json", "decisions.jsonl", "vlm_calls.jsonl", "summary.json",
-                  "timeline.png", "flight.png"):  # fmt: skip
+                  "timeline.png", "flight.png", "flight.rrd", "companion.rrd"):  # fmt: skip
         (out / stale).unlink(missing_ok=True)
     use_edge = not getattr(args, "no_edge", False)
     use_vlm = not getattr(args, "no_vlm", False)
@@ -176,6 +189,12 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
         "--decision-log", str(out / "decisions.jsonl"),
         "--duration", str(getattr(args, "companion_duration", 0.0)),
         "--autopilot-wait", str(AUTOPILOT_WAIT_S)]  # fmt: skip
+    if record_path(args) is not None:
+        from codrone.record.demo import COMPANION_PART
+        from companion.recording import require_rerun
+
+        require_rerun()  # refused before anything starts, in one line
+        companion_args += ["--record", str(out / COMPANION_PART)]
     vlm = None
     if use_vlm:
         vlm_port = free_port(socket.SOCK_STREAM)
@@ -299,6 +318,17 @@ def _report(
         summary["interrupted"] = True
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     _plots(plan, args, result, decisions, calls or [], summary)
+    rrd = record_path(args)
+    if rrd is not None:
+        from codrone.record.demo import finish
+        from sitl_bridge.bridge import BridgeConfig, load_world
+
+        world = load_world(BridgeConfig(seed=args.seed, difficulty=args.difficulty,
+                                        world=getattr(args, "world", None)))  # fmt: skip
+        try:
+            summary["recording"] = str(finish(out, world, result, decisions, calls or [], rrd))
+        except (RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
+            log.error("demo: the recording could not be completed: %s", exc)
     return summary
 
 
@@ -348,4 +378,6 @@ def run_demo_cli(args: argparse.Namespace) -> int:
     out = Path(args.out)
     print(f"written to {out}/: summary.json, flight.png, timeline.png, decisions.jsonl and "
           "each part's log")  # fmt: skip
+    if summary.get("recording"):
+        print(f"recording: {summary['recording']}; open it: codrone view {summary['recording']}")
     return 0
