@@ -33,6 +33,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 log = logging.getLogger(__name__)
@@ -100,6 +101,13 @@ class RecordingWriter:
     def _at(self, t_s: float) -> None:
         self.rec.set_time(TIMELINE, duration=float(t_s))
 
+    def _jpeg(self, image: np.ndarray) -> Any:
+        # OpenCV's encoder (it lets go of the GIL while it works: the decision loop runs on).
+        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        if not ok:
+            raise ValueError("the frame could not be JPEG-encoded")
+        return self.rr.EncodedImage(contents=data.tobytes(), media_type="image/jpeg")
+
     def world(
         self,
         centreline_xy: Sequence[Sequence[float]],
@@ -153,10 +161,10 @@ class RecordingWriter:
         rr, rec = self.rr, self.rec
         self._at(t_s)
         if gray is not None:
-            rec.log("camera/gray", rr.Image(gray).compress(JPEG_QUALITY))
+            rec.log("camera/gray", self._jpeg(gray))
             self.frames += 1
         if rgb is not None:
-            rec.log("camera/rgb", rr.Image(rgb, color_model="RGB").compress(JPEG_QUALITY))
+            rec.log("camera/rgb", self._jpeg(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)))
         if depth_m is not None:
             mm = np.clip(np.nan_to_num(depth_m, nan=0.0, posinf=0.0), 0.0, 65.0) * DEPTH_SCALE
             rec.log("edge/depth", rr.DepthImage(mm.astype(np.uint16), meter=DEPTH_SCALE))
@@ -188,8 +196,6 @@ class RecordingWriter:
     ) -> None:  # fmt: skip
         """A companion decision (its decision-log fields in ``extra``): the gray frame is
         made here, off the decision loop."""
-        import cv2
-
         window = None
         if occupancy is not None and len(occupancy):
             from navcore.caa import CaaParams, occupancy_window

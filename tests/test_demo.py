@@ -40,7 +40,8 @@ def test_the_demo_flies_the_whole_stack_and_reports_each_part(tmp_path):
     # progress start a VLM session (the stall trigger) — whatever NavNet does elsewhere,
     # which in a generated world is not the same from run to run.
     args = build_parser("demo").parse_args(
-        demo_options(tmp_path, "--world", "wall", "--duration", "35", "--vlm-latency", "1")
+        demo_options(tmp_path, "--world", "wall", "--duration", "35", "--vlm-latency", "1",
+                     "--record")  # the stream must hold its rate with the recording on
     )
     summary = run_demo(args)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
@@ -68,6 +69,15 @@ def test_the_demo_flies_the_whole_stack_and_reports_each_part(tmp_path):
     ):
         assert (tmp_path / name).stat().st_size > 0, name
     assert "ended by" in format_summary(summary)
+    # One recording: a frame per logged decision, the lab's side merged in.
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(summary["recording"]).stream().collect().stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    logged = len((tmp_path / "decisions.jsonl").read_text().splitlines())
+    assert rows["/camera/gray"] == logged and rows["/world/path"] == rows["/flight/end"] == 1
+    assert rows["/vlm/calls"] >= 1 and not (tmp_path / "companion.rrd").exists()
 
 
 def _children(pid: int) -> dict[str, int]:
