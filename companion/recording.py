@@ -119,7 +119,7 @@ class RecordingWriter:
         rr = self.rr
         line = np.asarray(centreline_xy, dtype=np.float64).reshape(-1, 2)
         if len(line) >= 2:
-            d = np.gradient(line, axis=0)
+            d = np.asarray(np.gradient(line, axis=0))
             n = np.stack([-d[:, 1], d[:, 0]], axis=1)
             n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
             half = road_width_m / 2.0
