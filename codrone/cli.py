@@ -57,6 +57,9 @@ def _add_companion(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--decision-log", help="JSON-lines decision log path")
     p.add_argument("--record", default=None, metavar="FILE",
                    help="also record every decision to a Rerun .rrd file (the viewer extra)")
+    p.add_argument("--record-live", default=None, metavar="URL",
+                   help="with --record: also stream to a Rerun viewer's server "
+                        "(rerun+http://127.0.0.1:PORT/proxy)")  # fmt: skip
     p.add_argument("--v-max", dest="v_max_m_s", type=float, help="V_max, m/s")
     p.add_argument("--altitude", dest="cruise_altitude_m", type=float, help="cruise altitude, m")
     p.add_argument(
@@ -154,7 +157,7 @@ def _run_companion(args: argparse.Namespace) -> int:
     if getattr(args, "record", None):  # refused here, before anything starts, without rerun
         from companion.recording import CompanionRecorder
 
-        recorder = CompanionRecorder(args.record)
+        recorder = CompanionRecorder(args.record, live_url=getattr(args, "record_live", None))
     # The process boundary for start-up failures: one line, exit 2. What the app had
     # started is already closed when StartupError reaches here.
     try:

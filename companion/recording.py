@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import re
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -89,12 +90,19 @@ class RecordingWriter:
     """One flight's ``.rrd`` file. Times are seconds on the flight's clock (the
     ``flight_time`` timeline). Not thread-safe: one writer thread."""
 
-    def __init__(self, path: str | Path, recording_id: str, application_id: str = "codrone"):
+    def __init__(self, path: str | Path, recording_id: str, application_id: str = "codrone",
+                 live_url: str | None = None) -> None:  # fmt: skip
+        """``live_url`` (``rerun+http://127.0.0.1:PORT/proxy``): also stream to a viewer's
+        server as it is written (``codrone demo --view``)."""
         rr = require_rerun()
         self.rr, self.path = rr, Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        self.rec.save(str(self.path), default_blueprint=layout(rr))
+        if live_url:
+            self.rec.set_sinks(rr.FileSink(str(self.path)), rr.GrpcSink(live_url),
+                               default_blueprint=layout(rr))  # fmt: skip
+        else:
+            self.rec.save(str(self.path), default_blueprint=layout(rr))
         self.frames = 0
         self._path_xyz: list[Sequence[float]] = []
 
@@ -202,11 +210,13 @@ class RecordingWriter:
 
             window = occupancy_window(s, len(occupancy), CaaParams().drone_width_cols)
         action = extra.get("action") or extra.get("source") or "onboard"
+        quality = re.search(r"@q(\d+)", action) if extra.get("source") == "edge" else None
         if extra.get("offload_reason"):
             action += f">{extra['offload_reason']}"
         self.decision(
             t_s, s=s, p=p, v_m_s=v_m_s, yaw_rate_rad_s=yaw_rate_rad_s, e2e_ms=e2e_ms,
             action=f"{action} ({extra.get('source', 'onboard')})",
+            quality=int(quality.group(1)) if quality else 0,
             bandwidth_mbit_s=extra.get("bandwidth_mbit_s"),
             gray=cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), rgb=rgb if occupancy is not None else None,
             depth_m=depth_m, occupancy=occupancy, window=window,
@@ -293,8 +303,9 @@ class CompanionRecorder:
     frame's gray conversion and the encoding run on the recording thread. The flight
     clock is wall time since the first recorded frame's capture."""
 
-    def __init__(self, path: str | Path, maxsize: int = 64) -> None:
-        self.background = BackgroundRecorder(RecordingWriter(path, Path(path).stem), maxsize)
+    def __init__(self, path: str | Path, maxsize: int = 64, live_url: str | None = None) -> None:
+        writer = RecordingWriter(path, Path(path).stem, live_url=live_url)
+        self.background = BackgroundRecorder(writer, maxsize)
         self._t0: float | None = None
 
     def decision(self, frame: Any, decision: Any, command: Any, latency_ms: float | None,

@@ -106,11 +106,17 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> None:
         "--record", nargs="?", const="", default=None, metavar="FILE",
         help="record the flight for Rerun's viewer (default OUT/flight.rrd; the viewer extra)",
     )  # fmt: skip
+    p.add_argument("--view", action="store_true",
+                   help="stream the flight live to Rerun's web viewer on 127.0.0.1 (implies "
+                        "--record)")  # fmt: skip
+    p.add_argument("--view-port", type=int, default=9090, help="the live viewer's web port")
 
 
 def record_path(args: argparse.Namespace) -> Path | None:
     """Where the demo's recording goes (None: not recorded)."""
     record = getattr(args, "record", None)
+    if record is None and getattr(args, "view", False):
+        record = ""
     if record is None:
         return None
     return Path(record) if record else Path(args.out) / "flight.rrd"
@@ -127,6 +133,7 @@ class DemoPlan:
     vlm: Part | None
     trace: str | None
     scheduler: str | None
+    live_grpc_port: int | None = None  # --view: the live viewer's recording server
 
     @property
     def start_order(self) -> list[Part]:
@@ -195,6 +202,9 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
 
         require_rerun()  # refused before anything starts, in one line
         companion_args += ["--record", str(out / COMPANION_PART)]
+    live_grpc_port = free_port(socket.SOCK_STREAM) if getattr(args, "view", False) else None
+    if live_grpc_port is not None:
+        companion_args += ["--record-live", live_url(live_grpc_port)]
     vlm = None
     if use_vlm:
         vlm_port = free_port(socket.SOCK_STREAM)
@@ -214,7 +224,22 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     # The stand-in checks no key; a set one keeps the client from warning about it.
     env = {"CODRONE_EDGE_TOKEN": token, "CODRONE_VLM_API_KEY": "standin"}
     companion = Part("companion", companion_args, out / "companion.log", env=env)
-    return DemoPlan(out, bridge, companion, edge, vlm, trace, scheduler)
+    return DemoPlan(out, bridge, companion, edge, vlm, trace, scheduler, live_grpc_port)
+
+
+def live_url(grpc_port: int) -> str:
+    return f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+
+
+def _start_live_view(plan: DemoPlan, args: argparse.Namespace):
+    """--view: Rerun's web viewer with an empty recording server the companion streams
+    to; stopped with the demo (the file stays: ``codrone view`` opens it after)."""
+    from codrone.record.view import serve, viewer_url
+
+    assert plan.live_grpc_port is not None
+    proc = serve(None, args.view_port, plan.live_grpc_port, plan.out / "viewer.log")
+    print(f"live view: {viewer_url(args.view_port, plan.live_grpc_port)}", flush=True)
+    return proc
 
 
 class DemoInterrupted(Exception):
@@ -266,6 +291,12 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     ordered stop) when a part failed, DemoInterrupted on Ctrl-C / SIGTERM, RuntimeError
     when the bridge wrote no result."""
     plan = plan_demo(args)
+    viewer = None
+    if plan.live_grpc_port is not None:
+        try:
+            viewer = _start_live_view(plan, args)
+        except (RuntimeError, TimeoutError) as exc:
+            raise RuntimeError(f"the live viewer did not start: {exc} (--view-port?)") from exc
     old_term = signal.signal(signal.SIGTERM, _raise_interrupted)
     failure: BaseException | None = None
     try:
@@ -286,7 +317,13 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         finally:
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
-    summary = _report(plan, args, codes, failure)
+    try:
+        summary = _report(plan, args, codes, failure)
+    finally:
+        if viewer is not None:
+            from codrone.record.view import stop
+
+            stop(viewer)
     if failure is not None:
         raise failure
     return summary
@@ -326,7 +363,9 @@ def _report(
         world = load_world(BridgeConfig(seed=args.seed, difficulty=args.difficulty,
                                         world=getattr(args, "world", None)))  # fmt: skip
         try:
-            summary["recording"] = str(finish(out, world, result, decisions, calls or [], rrd))
+            live = live_url(plan.live_grpc_port) if plan.live_grpc_port else None
+            summary["recording"] = str(finish(out, world, result, decisions, calls or [], rrd,
+                                              live))  # fmt: skip
         except (RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
             log.error("demo: the recording could not be completed: %s", exc)
     return summary

@@ -21,11 +21,11 @@ RECORDING_ID = "companion"  # the companion names its recording by the file's st
 
 def add_lab_side(
     out_path: Path, world: WorldSpec, result: dict[str, Any], decisions: list[dict[str, Any]],
-    calls: list[dict[str, Any]],
+    calls: list[dict[str, Any]], live_url: str | None = None,
 ) -> Path:  # fmt: skip
     """Write the lab's side of the recording to ``out_path`` (same recording id as the
-    companion's, so the two merge into one flight)."""
-    writer = RecordingWriter(out_path, RECORDING_ID)
+    companion's, so the two merge into one flight); also to ``live_url``'s viewer."""
+    writer = RecordingWriter(out_path, RECORDING_ID, live_url=live_url)
     try:
         writer.world(world.centreline, world.road_width_m, [
             ((o.x, o.y, o.size[2] / 2.0), o.size, o.yaw, o.kind) for o in world.obstacles])
@@ -64,9 +64,11 @@ def merge(parts: list[Path], out_path: Path) -> None:
 
 
 def finish(out: Path, world: WorldSpec, result: dict[str, Any], decisions: list[dict[str, Any]],
-           calls: list[dict[str, Any]], record_path: Path) -> Path:  # fmt: skip
-    """The demo's one recording at ``record_path``: the companion's part and the lab's."""
-    lab = add_lab_side(out / "world.rrd", world, result, decisions, calls)
+           calls: list[dict[str, Any]], record_path: Path, live_url: str | None = None,
+           ) -> Path:  # fmt: skip
+    """The demo's one recording at ``record_path``: the companion's part and the lab's
+    (the lab's streamed to ``live_url`` too, where the demo has a live viewer)."""
+    lab = add_lab_side(out / "world.rrd", world, result, decisions, calls, live_url)
     part = out / COMPANION_PART
     merge([part, lab] if part.exists() else [lab], record_path)
     lab.unlink(missing_ok=True)
