@@ -12,6 +12,7 @@ codrone bench depth depth accuracy per obstacle class (seen / novel / moving), m
 codrone train       make the navigation dataset, train NavNet, evaluate it offline
 codrone eval        closed-loop flights in simulated time; `eval paper`: the paper's evaluation
 codrone vlm-standin the VLM stand-in endpoint (a perception or map pilot, not a VLM) for SITL and CI
+codrone view        Rerun's web viewer for a flight recording (.rrd) on 127.0.0.1
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from codrone import __version__
+from companion.recording import RecordingUnavailable
 
 
 def _setup_logging(level: str) -> None:
@@ -54,6 +56,11 @@ def _add_companion(sub: argparse._SubParsersAction) -> None:
         help="land after this many seconds of navigation (0: never)",
     )
     p.add_argument("--decision-log", help="JSON-lines decision log path")
+    p.add_argument("--record", default=None, metavar="FILE",
+                   help="also record every decision to a Rerun .rrd file (the viewer extra)")
+    p.add_argument("--record-live", default=None, metavar="URL",
+                   help="with --record: also stream to a Rerun viewer's server "
+                        "(rerun+http://127.0.0.1:PORT/proxy)")  # fmt: skip
     p.add_argument("--v-max", dest="v_max_m_s", type=float, help="V_max, m/s")
     p.add_argument("--caa", choices=("paper", "steer"),
                    help="CAA: the paper's (default) or ours (docs/caa-steer.md)")  # fmt: skip
@@ -139,14 +146,24 @@ def _run_companion(args: argparse.Namespace) -> int:
         # Built inside the loop: the app owns asyncio objects.
         settings = load_settings(args.config, overrides={k: getattr(args, k) for k in keys})
         vlm, invocation = _vlm_for_companion(args)
-        app = CompanionApp(settings, vlm=vlm, invocation=invocation)
-        code = await app.run()
+        try:
+            app = CompanionApp(settings, vlm=vlm, invocation=invocation)
+            app.loop.recorder = recorder
+            code = await app.run()
+        finally:
+            if recorder is not None:  # every decision logged is queued by now
+                recorder.close()
         # The vehicle is safe and the logs are closed. If a MAVSDK call stuck in a worker
         # thread would keep the interpreter from exiting, exit anyway: a service that
         # never exits cannot be restarted by systemd.
         _exit_guard(code, after_s=10.0)
         return code
 
+    recorder = None
+    if getattr(args, "record", None):  # refused here, before anything starts, without rerun
+        from companion.recording import CompanionRecorder
+
+        recorder = CompanionRecorder(args.record, live_url=getattr(args, "record_live", None))
     # The process boundary for start-up failures: one line, exit 2. What the app had
     # started is already closed when StartupError reaches here.
     try:
@@ -221,6 +238,15 @@ def _add_vlm_standin(sub: argparse._SubParsersAction, selected: str | None) -> N
 
         add_standin_arguments(p)
         p.set_defaults(func=run_standin_cli)
+
+
+def _add_view(sub: argparse._SubParsersAction, selected: str | None) -> None:
+    p = sub.add_parser("view", help="Rerun's web viewer for a flight recording (.rrd)")
+    if _wanted("view", selected):
+        from codrone.record.view import add_view_arguments, run_view_cli
+
+        add_view_arguments(p)
+        p.set_defaults(func=run_view_cli)
 
 
 def _world_difficulties(command: str, selected: str | None) -> tuple[str, ...] | None:
@@ -446,6 +472,7 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     _add_train(sub, selected)
     _add_eval(sub, selected)
     _add_vlm_standin(sub, selected)
+    _add_view(sub, selected)
     return parser
 
 
@@ -459,6 +486,7 @@ EXTRA_FOR_COMMAND = {
     "train": "lab",
     "eval": "lab",
     "vlm-standin": "lab",  # the map pilot reads the simulator's worlds
+    "view": "viewer",
 }
 _OUR_PACKAGES = frozenset(
     {"navcore", "runtime_kit", "camera_wire", "companion", "edge", "cloud_tools", "sitl_bridge",
@@ -487,6 +515,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.argv = argv  # for reports that print the command that made them
         _setup_logging(args.log_level)
         return int(args.func(args) or 0)
+    except RecordingUnavailable as exc:  # --record / view without the viewer extra
+        print(f"codrone {command}: {exc}", file=sys.stderr)
+        return 2
     except ModuleNotFoundError as exc:
         message = missing_extra_message(command, exc)
         if message is None:

@@ -102,6 +102,8 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
                         "rate; docs/caa-steer.md)")  # fmt: skip
     p.add_argument("--workers", type=int, default=2, help="flight processes")
     p.add_argument("--json", default=None, help="write records and aggregates here")
+    p.add_argument("--record", default=None, metavar="DIR",
+                   help="one Rerun recording (.rrd) per flight in DIR (the viewer extra)")
 
 
 def _sim_vlm(mode: str, world, seed: int, options: dict[str, Any]):
@@ -132,6 +134,15 @@ def _sessions(vlm: Any) -> dict[str, Any]:
             "vlm_session_durations_s": [round(r.duration_s, 2) for r in reports]}  # fmt: skip
 
 
+def _record_path(job: dict[str, Any]) -> Path:
+    """The flight's recording: DIR/<policy or scheduler>[-<trace>]-<vlm>-v<speed>-s<seed>.rrd"""
+    from codrone.record.sim import flight_name
+
+    parts = [job.get("scheduler") or job["policy"], job.get("trace", ""), job.get("vlm", "off"),
+             f"v{job['speed']:g}", f"s{job['seed']}"]  # fmt: skip
+    return Path(job["record"]) / (flight_name("-".join(p for p in parts if p)) + ".rrd")
+
+
 def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     import torch
 
@@ -156,9 +167,17 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         timeline: list | None = [] if job.get("timeline") else None
         vlm = _sim_vlm(job.get("vlm", "off"), world, job["seed"], job["vlm_options"])
         try:
-            record = fly_scheduled(world, scheduler, pipeline, control, job["time_limit"],
-                                   seed=job["seed"], trace=job["trace"], timeline=timeline,
-                                   vlm=vlm, caa_mode=job.get("caa", "paper"))  # fmt: skip
+            if job.get("record"):
+                from codrone.record.sim import fly_recorded
+
+                record = fly_recorded(_record_path(job), world, scheduler, pipeline, control,
+                                      job["time_limit"], seed=job["seed"], trace=job["trace"],
+                                      timeline=timeline, vlm=vlm,
+                                      caa_mode=job.get("caa", "paper"))  # fmt: skip
+            else:
+                record = fly_scheduled(world, scheduler, pipeline, control, job["time_limit"],
+                                       seed=job["seed"], trace=job["trace"], timeline=timeline,
+                                       vlm=vlm, caa_mode=job.get("caa", "paper"))  # fmt: skip
         finally:
             if vlm is not None:
                 vlm.close()
@@ -175,9 +194,19 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         )
     vlm = _sim_vlm(job["vlm"], world, job["seed"], job["vlm_options"])
     try:
-        record = fly(world, policy, control, time_limit_s=job["time_limit"],
-                     decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm,
-                     caa_mode=job.get("caa", "paper"))  # fmt: skip
+        if job.get("record"):
+            from codrone.record.sim import fly_recorded
+            from codrone.sim.pipeline import PolicyPipeline
+
+            record = fly_recorded(_record_path(job), world, None,
+                                  PolicyPipeline(policy, job["latency_ms"] / 1e3), control,
+                                  job["time_limit"], policy_name=policy.name, vlm=vlm,
+                                  observe=getattr(policy, "observe", None),
+                                  caa_mode=job.get("caa", "paper"))  # fmt: skip
+        else:
+            record = fly(world, policy, control, time_limit_s=job["time_limit"],
+                         decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm,
+                         caa_mode=job.get("caa", "paper"))  # fmt: skip
     finally:
         if vlm is not None:
             vlm.close()
@@ -205,6 +234,7 @@ def run_flights(
     nav_runtime: str = "torch",
     depth_model: str = "standin",
     caa: str = "paper",
+    record_dir: str | None = None,
 ) -> dict[str, Any]:
     """Fly every (policy, VLM mode, speed, seed) — or, with ``schedulers``, every
     (scheduler, trace, speed, seed); return ``{"config", "runs": [...]}`` where each run has its
@@ -215,7 +245,11 @@ def run_flights(
             "rtt_ms": rtt_ms, "profile": profile, "edge_profile": edge_profile,
             "deadline_ms": deadline_ms, "timeline": timeline,
             "vlm_options": dict(vlm_options or {}), "nav_runtime": nav_runtime,
-            "depth_model": depth_model, "caa": caa}  # fmt: skip
+            "depth_model": depth_model, "caa": caa, "record": record_dir}  # fmt: skip
+    if record_dir:
+        from companion.recording import require_rerun
+
+        require_rerun()  # before any flight: one line naming the extra
     if schedulers:
         groups = [(sch, tr, m) for sch in schedulers for tr in (traces or ["bw1"])
                   for m in vlm_modes]  # fmt: skip
@@ -309,9 +343,11 @@ def run_eval_cli(args: argparse.Namespace) -> int:
         rtt_ms=args.rtt_ms, profile=args.profile, edge_profile=args.edge_profile,
         deadline_ms=args.deadline_ms, timeline=bool(timeline_path), vlm_modes=args.vlm,
         vlm_options=options, nav_runtime=args.nav_runtime, depth_model=args.depth_model,
-        caa=args.caa,
+        caa=args.caa, record_dir=args.record,
     )  # fmt: skip
     print(format_runs(result))
+    if args.record:
+        print(f"recordings written to {args.record}/ (open one: codrone view FILE.rrd)")
     if timeline_path:
         Path(timeline_path).parent.mkdir(parents=True, exist_ok=True)
         with open(timeline_path, "w") as fh:
