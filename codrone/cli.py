@@ -8,6 +8,7 @@ codrone bench sim   how fast the simulated-time core runs
 codrone bench nav   NavNet (gray) vs the RGB baseline: size, MACs, inference time
 codrone bench flight  simulated-time flight speed-ups, before vs after in one run
 codrone bench edge  N simulated drones against a local edge: throughput, latency, batching
+codrone bench scheduler  one scheduling decision's FLOPs and time, novelty apart
 codrone train       make the navigation dataset, train NavNet, evaluate it offline
 codrone eval        closed-loop flights in simulated time; `eval paper`: the paper's evaluation
 codrone vlm-standin the VLM stand-in endpoint (a map pilot, not a VLM) for SITL and CI
@@ -195,6 +196,12 @@ def _add_edge(sub: argparse._SubParsersAction, selected: str | None) -> None:
         p.set_defaults(func=run_edge_cli)
 
 
+def _run_bench_scheduler(args: argparse.Namespace) -> int:
+    from codrone.bench.scheduler import run_bench_scheduler_cli
+
+    return run_bench_scheduler_cli(args)
+
+
 def _run_bench_edge(args: argparse.Namespace) -> int:
     from codrone.bench.edge import run_bench_edge_cli
 
@@ -261,6 +268,12 @@ def _add_bench(sub: argparse._SubParsersAction, selected: str | None) -> None:
 
         add_bench_edge_arguments(edge)
     edge.set_defaults(func=_run_bench_edge)
+    sched = bench.add_parser("scheduler", help="a scheduling decision: FLOPs and time")
+    if _wanted("bench", selected):
+        from codrone.bench.scheduler import add_bench_scheduler_arguments
+
+        add_bench_scheduler_arguments(sched)
+    sched.set_defaults(func=_run_bench_scheduler)
 
 
 def _run_bench_sim(args: argparse.Namespace) -> int:

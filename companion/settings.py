@@ -29,7 +29,7 @@ VLM_MODES = ("auto", "tools", "text")
 OFFLOAD_RULES = ("onboard", "edge", "edge+depth")
 # The companion flies the gray NavNet and has no depth model: of navcore.scheduler's
 # schedulers it runs the shipped A2C policy and the fixed ones that need no onboard depth.
-COMPANION_SCHEDULERS = ("a2c", "onboard", "offload", "offload-nodepth", "threshold")
+COMPANION_SCHEDULERS = ("a2c", "a2c-paper", "onboard", "offload", "offload-nodepth", "threshold")
 JPEG_QUALITIES = (95, 80, 60)
 
 
@@ -79,7 +79,9 @@ class CompanionSettings:
     edge_token: str = ""  # bearer token; CODRONE_EDGE_TOKEN keeps it out of files
     jpeg_quality: int = setting(95, ge=1, le=100)  # 95, 80 or 60 (the paper's compression choices)
     # scheduler: "" = the fixed offload rule above; else picks ⟨l, o, c⟩ per decision:
-    # "a2c" (the shipped policy), "onboard", "offload", "offload-nodepth", "threshold".
+    # "a2c" (extended state; the companion feeds it the paper's four inputs and neutral
+    # extras for now), "a2c-paper" (the paper's state), "onboard", "offload",
+    # "offload-nodepth", "threshold".
     scheduler: str = ""
     edge_deadline_s: float = setting(0.0, ge=0.0, le=10.0)  # safety bound per request, s; 0: 0.25 s
     # Link shaping (emulation only): a Pensieve/HSDPA trace file, "synthetic[:SEED]", or

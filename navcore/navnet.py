@@ -77,15 +77,23 @@ class NavNet(nn.Module):
         self.collision = nn.Linear(features, 1)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        s, logit, _ = self.forward_features(x)
+        return s, logit
+
+    def forward_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(s, p_logit, f)``: the heads' outputs and the penultimate features — the
+        ReLU'd 128×7×7 map the heads read, averaged over its 7×7 positions, (N, 128)
+        (what :mod:`navcore.novelty` scores)."""
         conv, pool = self.stem
         # The max-pool runs in channels_last: torch's NCHW max_pool2d kernel is ~25x slower
         # on this CPU (6.4 vs 0.23 ms at batch 1, most of a forward pass). A max is exact,
         # so the result is bit-identical; the convolutions keep the NCHW layout (and so
         # their exact arithmetic).
         h = pool(conv(x).contiguous(memory_format=torch.channels_last)).contiguous()
-        h = self.blocks(h)
-        h = self.dropout(torch.relu(torch.flatten(h, 1)))
-        return torch.tanh(self.steer(h)).squeeze(1), self.collision(h).squeeze(1)
+        h = torch.relu(self.blocks(h))
+        f = h.mean(dim=(2, 3))
+        h = self.dropout(torch.flatten(h, 1))  # relu then flatten = flatten then relu
+        return torch.tanh(self.steer(h)).squeeze(1), self.collision(h).squeeze(1), f
 
 
 def to_gray(rgb: np.ndarray) -> np.ndarray:
@@ -231,6 +239,13 @@ class NavNetPolicy:
         with torch.inference_mode():
             s, logit = self.model(x)
         return float(s[0]), float(torch.sigmoid(logit[0]))
+
+    def predict_features(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
+        """(s, p, f) for one image: f the (128,) penultimate features (NavNet.forward_features)."""
+        x = torch.from_numpy(preprocess(rgb, self.colour)).unsqueeze(0)
+        with torch.inference_mode():
+            s, logit, f = self.model.forward_features(x)
+        return float(s[0]), float(torch.sigmoid(logit[0])), f[0].numpy().astype(np.float32)
 
     def decide(self, frame: CameraFrame) -> NavDecision:
         s, p = self.predict(frame.rgb)

@@ -1,9 +1,14 @@
 """The neural scheduler's seam (paper IV-B3): state, actions, the fixed schedulers and a
 numpy-only inference of the trained MLP — what the drone runs, without the training stack.
 
-**State** ⟨θ_t, p_t, ap_t, w_t⟩: the filtered steering angle (rad), the last collision
-probability, the mean p of the last 5 decisions, and the bandwidth reading (Mbit/s,
-harmonic mean of the last 5). :func:`features` normalises it to [-1, 1]⁴.
+**State.** The paper's ⟨θ_t, p_t, ap_t, w_t⟩: the filtered steering angle (rad), the last
+collision probability, the mean p of the last 5 decisions, and the bandwidth reading
+(Mbit/s, harmonic mean of the last 5). The extended state appends what the paper's four
+cannot see: the novelty of the current frame (:mod:`navcore.novelty`: 1.0 at the 99th
+percentile of NavNet's training frames), the last depth reply's window risk and its age,
+and the current speed command. :func:`features` normalises all eight to [-1, 1]⁸, the
+paper's four first; an actor reads the first 4 (``a2c-paper``) or all 8 (``a2c``), as its
+weights' ``state`` says (:data:`STATE_SIZES`).
 
 **Action** ⟨l, o, c⟩ with l ∈ {onboard, edge}, o ∈ {depth, none}, c ∈ {95, 80, 60}: 12
 names, fewer distinct runs. Pairs that cannot differ collapse (:func:`canonical`):
@@ -32,6 +37,10 @@ QUALITIES = (95, 80, 60)
 AP_WINDOW = 5
 W_WINDOW = 5
 W_REF_MBIT_S = 5.0  # w is read as min(w / 5, 2) - 1: 0 → -1, 5 Mbit/s → 0, ≥ 10 → 1
+AGE_REF_S = 2.0  # depth age reads min(age / 1 s, 2) - 1: fresh → -1, ≥ 2 s or never → 1
+SPEED_REF_M_S = 3.0  # the speed command reads 2 v / 3 m/s - 1: stopped → -1, 3 m/s → 1
+STATE_SIZES = {"paper": 4, "extended": 8}
+STATE_NAMES = ("theta", "p", "ap", "w", "novelty", "depth_risk", "depth_age", "speed")
 WEIGHTS_FORMAT = "codrone-scheduler-mlp/1"
 
 
@@ -84,34 +93,62 @@ ACTION_SETS = {"codrone": CODRONE_ACTIONS, "adadrone": ADADRONE_ACTIONS}
 
 
 # -- state --------------------------------------------------------------------------------
-def features(theta_rad: float, p: float, ap: float, w_mbit_s: float | None) -> np.ndarray:
-    """⟨θ, p, ap, w⟩ → float32 [-1, 1]⁴. Unknown w (no reading yet) reads as 0 Mbit/s."""
+def features(
+    theta_rad: float, p: float, ap: float, w_mbit_s: float | None, novelty: float = 0.0,
+    depth_risk: float = 0.0, depth_age_s: float | None = None, speed_m_s: float = 0.0,
+) -> np.ndarray:
+    """The state → float32 [-1, 1]⁸ (module doc; the paper's ⟨θ, p, ap, w⟩ first). Unknown
+    w (no reading yet) reads as 0 Mbit/s; no depth reply yet (``depth_age_s`` None) reads
+    as the oldest age with zero risk."""
     w = 0.0 if w_mbit_s is None or not math.isfinite(w_mbit_s) else max(w_mbit_s, 0.0)
-    x = np.array([theta_rad / (math.pi / 2), 2 * p - 1, 2 * ap - 1,
-                  min(w / W_REF_MBIT_S, 2.0) - 1.0], np.float32)  # fmt: skip
-    return np.clip(np.nan_to_num(x, nan=0.0), -1.0, 1.0)
+    age = AGE_REF_S if depth_age_s is None else min(max(depth_age_s, 0.0), AGE_REF_S)
+    risk = 0.0 if depth_age_s is None else depth_risk
+    raw = (theta_rad / (math.pi / 2), 2 * p - 1, 2 * ap - 1, min(w / W_REF_MBIT_S, 2.0) - 1.0,
+           min(novelty, 2.0) - 1.0, 2 * risk - 1, age - 1.0, 2 * speed_m_s / SPEED_REF_M_S - 1)
+    # Plain floats, one array at the end: numpy's per-call overhead would be most of a
+    # decision's 50 µs budget. NaN reads 0; everything is clipped to [-1, 1].
+    return np.array([0.0 if v != v else -1.0 if v < -1.0 else 1.0 if v > 1.0 else v
+                     for v in raw], np.float32)  # fmt: skip
 
 
 class StateTracker:
-    """The scheduler's memory: the last p values (ap_t) and bandwidth readings (w_t)."""
+    """The scheduler's memory: the last p values (ap_t), bandwidth readings (w_t), and the
+    extended state's novelty, last depth reply (risk, time) and speed command."""
 
     def __init__(self) -> None:
         self._p: deque[float] = deque(maxlen=AP_WINDOW)
         self._w: deque[float] = deque(maxlen=W_WINDOW)
         self.theta_rad, self.p = 0.0, 0.0
+        self.novelty, self.speed_m_s = 0.0, 0.0
+        self.depth_risk: float = 0.0
+        self.depth_t_s: float | None = None
 
-    def update(self, theta_rad: float, p: float) -> None:
-        """After a decision was flown: its filtered steering angle and collision probability."""
+    def update(self, theta_rad: float, p: float, speed_m_s: float | None = None) -> None:
+        """After a decision was flown: its filtered steering angle, collision probability
+        and (extended state) the speed command it gave."""
         self.theta_rad, self.p = float(theta_rad), float(p)
         self._p.append(float(p))
+        if speed_m_s is not None and math.isfinite(speed_m_s):
+            self.speed_m_s = max(float(speed_m_s), 0.0)
 
     def observe_bandwidth(self, mbit_s: float | None) -> None:
         if mbit_s is not None and math.isfinite(mbit_s) and mbit_s >= 0:
             self._w.append(max(float(mbit_s), 1e-3))
 
+    def observe_novelty(self, score: float) -> None:
+        """The current frame's novelty score (:mod:`navcore.novelty`); non-finite is ignored."""
+        if math.isfinite(score) and score >= 0:
+            self.novelty = float(score)
+
+    def observe_depth(self, window_risk: float, t_s: float) -> None:
+        """A depth reply arrived at ``t_s`` (s, any clock the caller keeps) with this
+        window risk (:func:`navcore.caa.window_risk`)."""
+        if math.isfinite(window_risk) and math.isfinite(t_s):
+            self.depth_risk, self.depth_t_s = min(max(float(window_risk), 0.0), 1.0), float(t_s)
+
     @property
     def ap(self) -> float:
-        return float(np.mean(self._p)) if self._p else 0.0
+        return sum(self._p) / len(self._p) if self._p else 0.0
 
     @property
     def w_mbit_s(self) -> float | None:
@@ -120,8 +157,11 @@ class StateTracker:
             return None
         return len(self._w) / sum(1.0 / w for w in self._w)
 
-    def features(self) -> np.ndarray:
-        return features(self.theta_rad, self.p, self.ap, self.w_mbit_s)
+    def features(self, t_s: float | None = None) -> np.ndarray:
+        """The state now; ``t_s`` (the clock of :meth:`observe_depth`) gives the depth age."""
+        age = None if self.depth_t_s is None or t_s is None else t_s - self.depth_t_s
+        return features(self.theta_rad, self.p, self.ap, self.w_mbit_s, self.novelty,
+                        self.depth_risk, age, self.speed_m_s)  # fmt: skip
 
 
 # -- schedulers ---------------------------------------------------------------------------
@@ -185,12 +225,14 @@ class MlpScheduler:
     def __init__(self, path: str | Path, name: str | None = None) -> None:
         self.path = Path(path)
         self.layers, self.meta = load_mlp(self.path)
+        self.state = str(self.meta.get("state", "paper"))
+        self.inputs = STATE_SIZES[self.state]
         self.actions = ACTION_SETS[self.meta["action_set"]]
         self.nav_colour = "rgb" if self.meta["action_set"] == "adadrone" else "gray"
         self.name = name or str(self.meta.get("name", self.path.stem))
 
     def logits(self, x: np.ndarray) -> np.ndarray:
-        h = np.asarray(x, np.float32)
+        h = np.asarray(x, np.float32)[..., : self.inputs]  # the paper's actor reads 4
         for i, (w, b) in enumerate(self.layers):
             h = h @ w + b
             if i < len(self.layers) - 1:
@@ -202,6 +244,11 @@ class MlpScheduler:
 
     def flops(self) -> int:
         return mlp_flops([w.shape for w, _ in self.layers])
+
+
+def reads_extended(scheduler: object) -> bool:
+    """Whether ``scheduler`` reads the extended state (its flight must score novelty)."""
+    return int(getattr(scheduler, "inputs", STATE_SIZES["paper"])) > STATE_SIZES["paper"]
 
 
 def mlp_flops(shapes: list[tuple[int, ...]]) -> int:
@@ -247,7 +294,10 @@ def load_mlp(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[str,
     expected = {f"{k}{i}" for i in range(n) for k in ("w", "b")}
     if n < 1 or set(arrays) != expected:
         raise ValueError(f"{path}: arrays must be exactly w0, b0, …; got {sorted(arrays)}")
-    layers, width = [], 4
+    state = meta.get("state", "paper")  # weights from before the extended state are "paper"
+    if state not in STATE_SIZES:
+        raise ValueError(f"{path}: state must be one of {sorted(STATE_SIZES)}, got {state!r}")
+    layers, width = [], STATE_SIZES[state]
     for i in range(n):
         w, b = arrays[f"w{i}"], arrays[f"b{i}"]
         if w.ndim != 2 or w.shape[0] != width or b.shape != (w.shape[1],):
@@ -264,18 +314,19 @@ def load_mlp(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[str,
 
 
 def default_scheduler_weights(name: str) -> Path:
-    """The shipped weights: ``a2c`` (CoDrone's actions) or ``adadrone``."""
+    """The shipped weights: ``a2c`` (CoDrone's actions, extended state), ``a2c-paper``
+    (CoDrone's actions, the paper's state) or ``adadrone``."""
     return Path(__file__).resolve().parent / "weights" / f"scheduler_{name}.npz"
 
 
 FIXED = ("onboard", "local", "offload", "offload-nodepth", "threshold")
-LEARNED = ("a2c", "adadrone")
+LEARNED = ("a2c", "a2c-paper", "adadrone")
 SCHEDULERS = (*LEARNED, *FIXED)
 
 
 def make_scheduler(name: str, weights: str | Path | None = None) -> Scheduler:
-    """Any scheduler by name: ``a2c`` and ``adadrone`` load their shipped weights (or
-    ``weights``); the fixed ones need nothing."""
+    """Any scheduler by name: ``a2c``, ``a2c-paper`` and ``adadrone`` load their shipped
+    weights (or ``weights``); the fixed ones need nothing."""
     if name in LEARNED:
         return MlpScheduler(weights or default_scheduler_weights(name), name)
     if name == "threshold":

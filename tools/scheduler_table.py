@@ -22,7 +22,7 @@ from pathlib import Path
 
 GRID_METHODS = {"adadrone": "adadrone", "codrone-novlm": "a2c", "local": "local",
                 "offload": "offload", "offload-nodepth": "offload-nodepth"}  # fmt: skip
-ORDER = ["a2c", "adadrone", "onboard", "local", "offload", "offload-nodepth", "threshold"]
+ORDER = ["a2c", "a2c-paper", "adadrone", "onboard", "local", "offload", "offload-nodepth", "threshold"]
 
 
 def rows_from_store(path: Path) -> list[dict]:

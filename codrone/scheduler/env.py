@@ -2,7 +2,9 @@
 simulated-time flight (:class:`codrone.sim.flight.SimFlight`) through the latency model
 and a bandwidth trace.
 
-- observation: ⟨θ, p, ap, w⟩ normalised to [-1, 1]⁴ (:func:`navcore.scheduler.features`);
+- observation: ⟨θ, p, ap, w⟩ normalised to [-1, 1]⁴ (``state="paper"``) or the extended
+  state's 8 inputs (``state="extended"``: + novelty, the last depth reply's window risk
+  and age, the speed command; :func:`navcore.scheduler.features`);
 - action: an index into the family's distinct actions — ``codrone``: the 8 of
   :data:`navcore.scheduler.CODRONE_ACTIONS` (gray NavNet); ``adadrone``: the 4 ⟨l, c⟩ of
   :data:`~navcore.scheduler.ADADRONE_ACTIONS` (RGB NavNet, no depth);
@@ -31,7 +33,7 @@ from codrone.sim.flight import SimFlight
 from codrone.sim.latency_files import make_latency
 from codrone.sim.pipeline import Pipeline
 from navcore.caa import ControlParams
-from navcore.scheduler import ACTION_SETS
+from navcore.scheduler import ACTION_SETS, STATE_SIZES
 from sitl_bridge.world import generate_world
 
 REWARDS = ("qon", "qon+safety", "qon-rate")
@@ -57,19 +59,23 @@ class SchedulerEnv(gym.Env):
         collision_penalty: float = 50.0,
         progress_weight: float = 1.0,
         deadline_s: float = 0.25,
+        state: str = "paper",
     ) -> None:
-        if family not in ACTION_SETS or reward not in REWARDS:
-            raise ValueError(f"family in {sorted(ACTION_SETS)}, reward in {REWARDS}")
+        if family not in ACTION_SETS or reward not in REWARDS or state not in STATE_SIZES:
+            raise ValueError(f"family in {sorted(ACTION_SETS)}, reward in {REWARDS}, "
+                             f"state in {sorted(STATE_SIZES)}")  # fmt: skip
+        self.state, self.n_inputs = state, STATE_SIZES[state]
         self.family, self.actions = family, ACTION_SETS[family]
         self.seeds, self.traces = list(seeds), tuple(traces)
         self.control = ControlParams(v_max_m_s=speed_m_s)
         self.episode_s, self.difficulty, self.reward_kind = episode_s, difficulty, reward
         self.collision_penalty, self.progress_weight = collision_penalty, progress_weight
         self.action_space = gym.spaces.Discrete(len(self.actions))
-        self.observation_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (self.n_inputs,), np.float32)
         self._latency = {t: make_latency(onboard, edge, t, rtt_ms) for t in self.traces}
         nav = "rgb" if family == "adadrone" else "gray"
-        self._pipeline = Pipeline(self._latency[self.traces[0]], nav, deadline_s)
+        self._pipeline = Pipeline(self._latency[self.traces[0]], nav, deadline_s,
+                                  novelty=state == "extended")  # fmt: skip
         self.flight: SimFlight | None = None
         self._last_distance = 0.0
 
@@ -88,7 +94,7 @@ class SchedulerEnv(gym.Env):
         )  # fmt: skip
         self._last_distance = 0.0
         info = {"world_seed": world_seed, "trace": trace, "offset_s": offset}
-        return self.flight.features(), info
+        return self._obs(), info
 
     def step(self, action):
         assert self.flight is not None, "call reset() first"
@@ -116,7 +122,11 @@ class SchedulerEnv(gym.Env):
         if end is not None:
             info["end_reason"] = end
             info["distance_m"] = float(self.flight.truth.distance_m)
-        return self.flight.features(), reward, terminated, truncated, info
+        return self._obs(), reward, terminated, truncated, info
+
+    def _obs(self) -> np.ndarray:
+        assert self.flight is not None
+        return self.flight.features()[: self.n_inputs]
 
     def close(self) -> None:
         if self.flight is not None:

@@ -33,8 +33,8 @@ from tqdm import tqdm
 
 from sitl_bridge.world import WORLD_DIFFICULTIES
 
-SCHEDULER_CHOICES = ("a2c", "adadrone", "onboard", "local", "offload", "offload-nodepth",
-                     "threshold")  # fmt: skip
+SCHEDULER_CHOICES = ("a2c", "a2c-paper", "adadrone", "onboard", "local", "offload",
+                     "offload-nodepth", "threshold")  # fmt: skip
 POLICY_CHOICES = ("expert", "simple", "navnet", "navnet-rgb", "navnet+depth", "navnet+gtdepth")
 _REGISTRY_NAME = {"simple": "sim-simple", "navnet": "navnet", "navnet-rgb": "navnet-rgb",
                   "navnet+depth": "navnet+depth", "navnet+gtdepth": "navnet+gtdepth"}  # fmt: skip
@@ -123,12 +123,13 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     if job.get("scheduler"):
         from codrone.sim.latency_files import make_latency
         from codrone.sim.pipeline import Pipeline
-        from navcore.scheduler import make_scheduler
+        from navcore.scheduler import make_scheduler, reads_extended
 
         scheduler = make_scheduler(job["scheduler"])
         latency = make_latency(job["profile"], job["edge_profile"], job["trace"], job["rtt_ms"])
         pipeline = Pipeline(latency, scheduler.nav_colour, job["deadline_ms"] / 1e3,
-                            nav_runtime=job["nav_runtime"])  # fmt: skip
+                            nav_runtime=job["nav_runtime"],
+                            novelty=reads_extended(scheduler))  # fmt: skip
         timeline: list | None = [] if job.get("timeline") else None
         vlm = _sim_vlm(job.get("vlm", "off"), world, job["seed"], job["vlm_options"])
         try:

@@ -270,8 +270,9 @@ class SimFlight:
 
     # -- decisions ------------------------------------------------------------------------
     def features(self) -> np.ndarray:
-        """The scheduler's state ⟨θ, p, ap, w⟩ now, normalised (navcore.scheduler)."""
-        return self.tracker.features()
+        """The scheduler's state now, normalised: the paper's ⟨θ, p, ap, w⟩, then novelty,
+        the last depth reply's window risk and age, the speed command (navcore.scheduler)."""
+        return self.tracker.features(self.t)
 
     def decide(self, action: Action | None) -> DecisionInfo | None:
         """Fly one decision on the current frame with ``action``; returns None when the
@@ -300,7 +301,12 @@ class SimFlight:
         cmd = caa.velocity_command(self.state, self.control)
         self.sim.vehicle.set_velocity_body(cmd.forward_m_s, 0.0, 0.0, cmd.yaw_rate_rad_s)
         x = self.qon.add(self.frame.depth_m, d.s)  # type: ignore[union-attr]
-        self.tracker.update(self.state.theta_rad, d.p)
+        self.tracker.update(self.state.theta_rad, d.p, cmd.forward_m_s)
+        if out.novelty is not None:
+            self.tracker.observe_novelty(out.novelty)
+        if d.occupancy is not None:
+            params = self.caa_params or caa.CaaParams()
+            self.tracker.observe_depth(caa.window_risk(d.s, d.occupancy, params), self.t)
         self.decisions += 1
         self.e2e.append(out.e2e_s)
         label = out.action.label if out.reason is None else f"{out.action.label}>fallback"

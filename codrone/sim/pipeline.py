@@ -12,6 +12,10 @@ it says, on the frame it would really see, and takes as long as the latency mode
   is not waited for: the onboard NavNet result is flown at ``max(bound, onboard time)``,
   reason ``timeout`` — what the companion's decision loop does.
 
+With ``novelty`` on (an extended-state scheduler), every NavNet pass also scores its frame
+(:mod:`navcore.novelty`) wherever it ran — the edge's reply would carry the score — and the
+outcome carries it for the next decision's state.
+
 The depth network is the stand-in for Depth Anything V2 (``edge/depth/standin.py``); its
 *cost* is the profile's ``depth`` entry (Depth Anything V2 Small on the named device).
 """
@@ -43,6 +47,7 @@ class Outcome:
     action: Action
     reason: str | None = None
     up_bytes: int = 0
+    novelty: float | None = None
 
 
 class Pipeline:
@@ -51,7 +56,7 @@ class Pipeline:
 
     def __init__(
         self, latency: LatencyModel, nav_colour: str = "gray", deadline_s: float = 0.25,
-        depth_spec: str = "standin", nav_runtime: str = "torch",
+        depth_spec: str = "standin", nav_runtime: str = "torch", novelty: bool = False,
     ) -> None:  # fmt: skip
         from codrone.sim.navnet_runtime import make_navnet
 
@@ -63,6 +68,24 @@ class Pipeline:
         self._depth = None
         self._degage: dict[str, DegageState | None] = {"onboard": None, "edge": None}
         self.onboard_depth = latency.onboard.has("depth")
+        self._novelty = None
+        if novelty:  # torch gives the features; another runtime keeps a torch twin for them
+            from navcore.navnet import NavNetPolicy
+            from navcore.novelty import NoveltyModel, default_stats
+
+            self._novelty = NoveltyModel(default_stats(nav_colour))
+            self._features = self.nav if hasattr(self.nav, "predict_features") else NavNetPolicy(nav_colour)
+
+    def _predict(self, rgb: np.ndarray) -> tuple[float, float, float | None]:
+        if self._novelty is None:
+            s, p = self.nav.predict(rgb)
+            return s, p, None
+        if self._features is self.nav:
+            s, p, f = self.nav.predict_features(rgb)
+        else:
+            s, p = self.nav.predict(rgb)
+            f = self._features.predict_features(rgb)[2]
+        return s, p, self._novelty.score(f)
 
     def reset(self, latency: LatencyModel | None = None) -> None:
         """A new flight: forget DEGAGE's memory; optionally another latency model."""
@@ -84,10 +107,10 @@ class Pipeline:
         occ, self._degage[place] = degage(depth_map, self._degage[place])
         return occ
 
-    def _onboard(self, frame: CameraFrame, depth: bool) -> NavDecision:
-        s, p = self.nav.predict(frame.rgb)
+    def _onboard(self, frame: CameraFrame, depth: bool) -> tuple[NavDecision, float | None]:
+        s, p, novelty = self._predict(frame.rgb)
         occ = self._occupancy(frame.rgb, "onboard") if depth else None
-        return NavDecision(s, p, occupancy=occ)
+        return NavDecision(s, p, occupancy=occ), novelty
 
     def run(
         self, frame: CameraFrame, action: Action, t_link_s: float, rng: np.random.Generator
@@ -96,7 +119,8 @@ class Pipeline:
         action = canonical(action, self.onboard_depth)
         if action.where == "onboard":
             e2e = self.latency.onboard_s(self.nav_colour, action.depth, rng)
-            return Outcome(self._onboard(frame, action.depth), e2e, "onboard", action)
+            d, novelty = self._onboard(frame, action.depth)
+            return Outcome(d, e2e, "onboard", action, novelty=novelty)
         jpeg = action.jpeg_colour(self.nav_colour)
         image = frame.rgb if jpeg == "rgb" else cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
         data = encode_jpeg(image, action.quality)
@@ -104,14 +128,16 @@ class Pipeline:
                                         t_link_s, rng)  # fmt: skip
         if e2e > self.deadline_s:
             onboard_s = self.latency.onboard_s(self.nav_colour, False, rng)
-            return Outcome(self._onboard(frame, False), max(self.deadline_s, onboard_s),
-                           "onboard", action, "timeout", len(data))  # fmt: skip
+            d, novelty = self._onboard(frame, False)
+            return Outcome(d, max(self.deadline_s, onboard_s), "onboard", action, "timeout",
+                           len(data), novelty)  # fmt: skip
         flags = cv2.IMREAD_COLOR if jpeg == "rgb" else cv2.IMREAD_GRAYSCALE
         seen = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
         seen = cv2.cvtColor(seen, cv2.COLOR_BGR2RGB if jpeg == "rgb" else cv2.COLOR_GRAY2RGB)
-        s, p = self.nav.predict(seen)
+        s, p, novelty = self._predict(seen)
         occ = self._occupancy(seen, "edge") if action.depth else None
-        return Outcome(NavDecision(s, p, occupancy=occ), e2e, "edge", action, None, len(data))
+        return Outcome(NavDecision(s, p, occupancy=occ), e2e, "edge", action, None, len(data),
+                       novelty)  # fmt: skip
 
 
 class PolicyPipeline:

@@ -2,7 +2,10 @@
 SchedulerEnv`, vectorised over processes, then the actor exported to a tiny ``.npz`` that
 :class:`navcore.scheduler.MlpScheduler` runs with numpy alone.
 
-The network: SB3's ``MlpPolicy`` with separate actor and critic, each 4 → 64 → 64 (tanh);
+The network: SB3's ``MlpPolicy`` with separate actor and critic, each n → 64 → 64 (tanh),
+n = 4 for the paper's state (``--state paper``: ``a2c-paper``) or 8 for the extended one
+(``--state extended``: ``a2c``, :data:`navcore.scheduler.STATE_SIZES`; 60 wide, to stay
+under 10⁴ FLOPs);
 the actor's head has one logit per action (8 for CoDrone, 4 for AdaDrone), about 10⁴
 FLOPs per decision (:func:`navcore.scheduler.mlp_flops`, Table II's figure).
 """
@@ -17,9 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from navcore.scheduler import mlp_flops, save_mlp
+from navcore.scheduler import STATE_SIZES, load_mlp, mlp_flops, save_mlp
 
 NET_ARCH = [64, 64]
+# 8 inputs at 64 wide would be 10 368 FLOPs, over Table II's 1 × 10⁴: 60 wide is 9 240.
+NET_ARCHS = {"paper": NET_ARCH, "extended": [60, 60]}
 
 
 def _make_env(rank: int, seed: int, kwargs: dict[str, Any]):
@@ -53,7 +58,7 @@ def export_agreement(model, path: str | Path, n: int = 512) -> float:
     from navcore.scheduler import MlpScheduler
 
     mlp = MlpScheduler(path)
-    xs = np.random.default_rng(0).uniform(-1, 1, (n, 4)).astype(np.float32)
+    xs = np.random.default_rng(0).uniform(-1, 1, (n, mlp.inputs)).astype(np.float32)
     sb3, _ = model.predict(xs, deterministic=True)
     ours = np.array([int(np.argmax(mlp.logits(x))) for x in xs])
     return float(np.mean(ours == np.asarray(sb3)))
@@ -70,6 +75,7 @@ def train_scheduler(
     plot: str | Path | None = None,
     progress: bool = True,
     vec: str = "subproc",
+    state: str = "paper",
 ) -> dict[str, Any]:
     """Train, export, plot; returns a summary (also written beside ``out`` as JSON)."""
     import torch
@@ -78,14 +84,14 @@ def train_scheduler(
 
     torch.set_num_threads(1)
     torch.manual_seed(seed)
-    kwargs = {"family": family, "reward": reward, "episode_s": episode_s}
+    kwargs = {"family": family, "reward": reward, "episode_s": episode_s, "state": state}
     thunks = [_make_env(i, seed, kwargs) for i in range(envs)]
     venv = (SubprocVecEnv(thunks, start_method="forkserver") if vec == "subproc"
             else DummyVecEnv(thunks))  # fmt: skip
     venv = VecMonitor(venv)
     venv.seed(seed)
     model = A2C("MlpPolicy", venv, seed=seed, ent_coef=0.01, verbose=0, device="cpu",
-                policy_kwargs={"net_arch": {"pi": NET_ARCH, "vf": NET_ARCH}})  # fmt: skip
+                policy_kwargs={"net_arch": {"pi": NET_ARCHS[state], "vf": NET_ARCHS[state]}})  # fmt: skip
     curve: list[dict[str, float]] = []
 
     from stable_baselines3.common.callbacks import BaseCallback
@@ -105,10 +111,10 @@ def train_scheduler(
     model.learn(total_timesteps=steps, callback=Curve(), progress_bar=progress)
     wall = time.time() - t0
     venv.close()
-    name = "a2c" if family == "codrone" else "adadrone"
+    name = "adadrone" if family == "adadrone" else "a2c" if state == "extended" else "a2c-paper"
     command = (f"codrone train scheduler --family {family} --steps {steps} --envs {envs} "
-               f"--seed {seed} --reward {reward} --episode-s {episode_s:g}")  # fmt: skip
-    meta = {"name": name, "action_set": family, "reward": reward, "steps": steps,
+               f"--seed {seed} --reward {reward} --episode-s {episode_s:g} --state {state}")
+    meta = {"name": name, "action_set": family, "state": state, "reward": reward, "steps": steps,
             "seed": seed, "episode_s": episode_s, "command": command}  # fmt: skip
     path = export_actor(model, out, meta)
     summary = {**meta, "weights": str(path), "wall_s": wall, "episodes": len(curve),
@@ -148,6 +154,25 @@ def plot_curve(curve: list[dict[str, float]], png: str | Path, title: str) -> Pa
     return Path(png)
 
 
+def extend_actor(paper: str | Path, out: str | Path) -> Path:
+    """An extended-state actor that decides exactly as the paper-state actor ``paper``
+    does: its first layer gets zero weights on the four extended inputs. The ``a2c``
+    weights are this until an extended actor trained on them flies farther."""
+    layers, meta = load_mlp(Path(paper))
+    if meta.get("state", "paper") != "paper":
+        raise ValueError(f"{paper}: not a paper-state actor")
+    w0, b0 = layers[0]
+    extra = np.zeros((STATE_SIZES["extended"] - w0.shape[0], w0.shape[1]), np.float32)
+    layers[0] = (np.vstack([w0, extra]), b0)
+    meta = {**meta, "name": "a2c", "state": "extended", "extended_from": Path(paper).name,
+            "command": f"extend_actor({Path(paper).name!r}): zero weights on the extended "
+                       "inputs (decides as the paper-state actor)",
+            "flops": mlp_flops([w.shape for w, _ in layers])}  # fmt: skip
+    meta.pop("format", None)
+    meta.pop("activation", None)
+    return save_mlp(out, layers, meta)
+
+
 def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--family", choices=("codrone", "adadrone"), default="codrone",
                    help="codrone: <l, o, c>, gray NavNet; adadrone: <l, c>, RGB")  # fmt: skip
@@ -156,6 +181,9 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--reward", choices=("qon", "qon+safety", "qon-rate"), default="qon-rate")
     p.add_argument("--episode-s", type=float, default=60.0, help="flight length, sim s")
+    p.add_argument("--state", choices=sorted(STATE_SIZES), default="paper",
+                   help="paper: <θ, p, ap, w> (a2c-paper); extended: + novelty, depth risk "
+                        "and age, speed (a2c)")  # fmt: skip
     p.add_argument("--out", default=None, help="weights (.npz; default out/scheduler/)")
     p.add_argument("--plot", default=None, help="learning-curve PNG (default beside --out)")
 
@@ -163,7 +191,7 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
 def run_train_scheduler_cli(args: argparse.Namespace) -> int:
     out = args.out or f"out/scheduler/scheduler_{args.family}_{args.reward}_s{args.seed}.npz"
     s = train_scheduler(args.family, args.steps, args.envs, args.seed, args.reward,
-                        args.episode_s, out, args.plot)  # fmt: skip
+                        args.episode_s, out, args.plot, state=args.state)  # fmt: skip
     ends: dict[str, int] = {}
     for c in s["curve"]:
         ends[c["end"]] = ends.get(c["end"], 0) + 1
