@@ -35,7 +35,7 @@ def test_twelve_paper_actions_collapse_to_eight_runs():
 
 def test_features_are_normalised_and_tracker_keeps_ap_and_harmonic_w():
     x = features(math.pi / 2, 1.0, 0.0, 5.0)
-    np.testing.assert_allclose(x, [1.0, 1.0, -1.0, 0.0])
+    np.testing.assert_allclose(x[:4], [1.0, 1.0, -1.0, 0.0])  # the paper's four first
     assert features(0.0, 0.5, 0.5, None)[3] == -1.0
     assert np.all(np.abs(features(9.0, 3.0, -2.0, 1e9)) <= 1.0)
     t = StateTracker()
@@ -85,14 +85,47 @@ def test_mlp_loads_strictly_and_costs_about_1e4_flops(tmp_path):
         MlpScheduler(tmp_path / "junk.npz")
 
 
-@pytest.mark.parametrize("name", ["a2c", "adadrone"])
+def test_extended_state_reads_novelty_depth_reply_age_and_speed():
+    t = StateTracker()
+    x = t.features(0.0)  # nothing seen yet: no novelty, no depth reply (oldest, zero risk)
+    np.testing.assert_allclose(x[4:], [-1.0, -1.0, 1.0, -1.0])
+    t.update(0.0, 0.1, 1.5)
+    t.observe_novelty(1.0)
+    t.observe_depth(0.75, 10.0)
+    np.testing.assert_allclose(t.features(10.5)[4:], [0.0, 0.5, -0.5, 0.0])
+    assert t.features(99.0)[6] == 1.0  # an old reply reads as old as never
+    t.observe_novelty(float("nan"))
+    t.observe_depth(float("inf"), 11.0)  # bad readings change nothing
+    np.testing.assert_allclose(t.features(10.5)[4:7], [0.0, 0.5, -0.5])
+    assert np.all(np.abs(features(0, 0, 0, 1, novelty=9, depth_risk=3, depth_age_s=-1,
+                                  speed_m_s=40)) <= 1.0)  # fmt: skip
+
+
+@pytest.mark.parametrize("name", ["a2c", "a2c-paper", "adadrone"])
 def test_shipped_policies_load(name):
     path = default_scheduler_weights(name)
     if not path.is_file():
         pytest.skip(f"{path.name} not trained yet")
     m = make_scheduler(name)
-    assert m.nav_colour == ("gray" if name == "a2c" else "rgb")
+    assert m.nav_colour == ("rgb" if name == "adadrone" else "gray")
+    assert m.inputs == (8 if name == "a2c" else 4)
     assert m.flops() < 2e4
+
+
+def test_a2c_paper_reads_four_inputs_and_a2c_eight(tmp_path):
+    rng = np.random.default_rng(3)
+    paper = save_mlp(tmp_path / "p.npz", _layers(rng, [4, 16, 8]), {"action_set": "codrone"})
+    ext = save_mlp(tmp_path / "e.npz", _layers(rng, [8, 16, 8]),
+                   {"action_set": "codrone", "state": "extended"})  # fmt: skip
+    x = rng.uniform(-1, 1, 8).astype(np.float32)
+    y = x.copy()
+    y[4:] = -x[4:]
+    mp, me = MlpScheduler(paper), MlpScheduler(ext)
+    np.testing.assert_array_equal(mp.logits(x), mp.logits(y))  # blind to the extended inputs
+    assert not np.allclose(me.logits(x), me.logits(y))
+    mislabelled = save_mlp(tmp_path / "m.npz", _layers(rng, [8, 16, 8]), {"action_set": "codrone"})
+    with pytest.raises(ValueError, match="layer 0"):
+        MlpScheduler(mislabelled)  # 8 inputs but the paper's state
 
 
 def test_companion_rule_tracks_state_and_never_asks_onboard_depth():
