@@ -7,9 +7,10 @@ from the paper grid's store and `codrone eval flights --scheduler ... --json` fi
 
 Prints one markdown row per (world, speed, scheduler), pooled over the four traces and the
 seeds: mean / min / max distance, QoN, e2e latency mean of means / least min / greatest
-max, collisions and stops (by kind). The grid's `codrone-novlm` is the a2c scheduler
-(its VLM ablation hovers 5 s when a trigger fires); its `local`, `onboard` here, and
-`onboard` from eval flights fly without a link, once per seed.
+max, collisions and stops (by kind). The grid's `codrone-novlm` flew the paper-state
+actor, named `a2c` then and `a2c-paper` now (its VLM ablation hovers 5 s when a trigger
+fires); its `local`, `onboard` here, and `onboard` from eval flights fly without a link,
+once per seed.
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ import json
 from collections import Counter, defaultdict
 from pathlib import Path
 
-GRID_METHODS = {"adadrone": "adadrone", "codrone-novlm": "a2c", "local": "local",
+GRID_METHODS = {"adadrone": "adadrone", "codrone-novlm": "a2c-paper", "local": "local",
                 "offload": "offload", "offload-nodepth": "offload-nodepth"}  # fmt: skip
-ORDER = ["a2c", "a2c-paper", "adadrone", "onboard", "local", "offload", "offload-nodepth", "threshold"]
+ORDER = ["a2c", "a2c-paper", "adadrone", "onboard", "local", "offload", "offload-nodepth",
+         "threshold"]
 
 
 def rows_from_store(path: Path) -> list[dict]:

@@ -131,7 +131,8 @@ def _fly_scheduled(spec: FlightSpec, world: Any, control: Any) -> dict[str, Any]
                            str(kw.get("edge_profile", DEFAULT_EDGE)), str(kw.get("trace", "none")),
                            float(kw.get("rtt_ms", DEFAULT_RTT_MS)))  # fmt: skip
     pipeline = Pipeline(latency, scheduler.nav_colour, float(kw.get("deadline_ms", 250.0)) / 1e3,
-                        nav_runtime=spec.nav_runtime, novelty=reads_extended(scheduler))  # fmt: skip
+                        nav_runtime=spec.nav_runtime,
+                        novelty=reads_extended(scheduler))  # fmt: skip
     compute_ms: list[float] = []
     run = pipeline.run
 

@@ -74,7 +74,8 @@ class Pipeline:
             from navcore.novelty import NoveltyModel, default_stats
 
             self._novelty = NoveltyModel(default_stats(nav_colour))
-            self._features = self.nav if hasattr(self.nav, "predict_features") else NavNetPolicy(nav_colour)
+            has = hasattr(self.nav, "predict_features")
+            self._features = self.nav if has else NavNetPolicy(nav_colour)
 
     def _predict(self, rgb: np.ndarray) -> tuple[float, float, float | None]:
         if self._novelty is None:

@@ -91,7 +91,8 @@ def train_scheduler(
     venv = VecMonitor(venv)
     venv.seed(seed)
     model = A2C("MlpPolicy", venv, seed=seed, ent_coef=0.01, verbose=0, device="cpu",
-                policy_kwargs={"net_arch": {"pi": NET_ARCHS[state], "vf": NET_ARCHS[state]}})  # fmt: skip
+                policy_kwargs={"net_arch": {"pi": NET_ARCHS[state],
+                                            "vf": NET_ARCHS[state]}})  # fmt: skip
     curve: list[dict[str, float]] = []
 
     from stable_baselines3.common.callbacks import BaseCallback
