@@ -42,3 +42,18 @@ def test_adadrone_family_has_four_actions():
         assert np.isfinite(reward)
     finally:
         e.close()
+
+
+def test_extended_state_sees_novelty_speed_and_the_depth_reply():
+    e = SchedulerEnv(episode_s=2.0, seeds=[100], state="extended")
+    try:
+        check_env(e, skip_render_check=True)
+        obs, _ = e.reset(seed=1)
+        assert obs.shape == (8,) and obs[4] == -1.0 and obs[6] == 1.0  # nothing seen yet
+        for _ in range(3):
+            obs, *_ = e.step(1)  # onboard + depth (the Jetson profile has a depth entry)
+        assert obs[4] > -1.0  # NavNet scored its frames
+        assert obs[7] > -1.0  # a speed command was given
+        assert obs[6] < 1.0  # a depth reply, recent
+    finally:
+        e.close()
