@@ -18,7 +18,8 @@ and a bandwidth trace.
   capture), so a step carries the paper's "more good decisions per second" incentive
   directly, plus the same ``-collision_penalty``.
 
-Each reset draws a world seed from ``seeds`` (held out from the evaluation's ≥ 3000), a
+Each reset draws a world seed from ``seeds``, a world kind from ``difficulty`` and a
+speed from ``speed_m_s`` when they are tuples, (held out from the evaluation's ≥ 3000), a
 trace from ``traces`` and a start offset into it, all from the env's seeded generator.
 """
 
@@ -49,12 +50,12 @@ class SchedulerEnv(gym.Env):
         family: str = "codrone",
         seeds: range | list[int] = TRAIN_SEEDS,
         traces: tuple[str, ...] = ("bw1", "bw2", "bw3", "bw4"),
-        speed_m_s: float = 2.0,
+        speed_m_s: float | tuple[float, ...] = 2.0,
         episode_s: float = 60.0,
         rtt_ms: float = 40.0,
         onboard: str = "jetson-nano",
         edge: str = "gpu-workstation",
-        difficulty: str = "medium",
+        difficulty: str | tuple[str, ...] = "medium",
         reward: str = "qon",
         collision_penalty: float = 50.0,
         progress_weight: float = 1.0,
@@ -67,8 +68,13 @@ class SchedulerEnv(gym.Env):
         self.state, self.n_inputs = state, STATE_SIZES[state]
         self.family, self.actions = family, ACTION_SETS[family]
         self.seeds, self.traces = list(seeds), tuple(traces)
-        self.control = ControlParams(v_max_m_s=speed_m_s)
-        self.episode_s, self.difficulty, self.reward_kind = episode_s, difficulty, reward
+        # Several speeds or world kinds: each reset draws one (after the seed and trace).
+        speeds = (speed_m_s,) if isinstance(speed_m_s, (int, float)) else tuple(speed_m_s)
+        self._controls = [ControlParams(v_max_m_s=float(v)) for v in speeds]
+        self.control = self._controls[0]
+        self.difficulties = (difficulty,) if isinstance(difficulty, str) else tuple(difficulty)
+        self.difficulty = self.difficulties[0]
+        self.episode_s, self.reward_kind = episode_s, reward
         self.collision_penalty, self.progress_weight = collision_penalty, progress_weight
         self.action_space = gym.spaces.Discrete(len(self.actions))
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (self.n_inputs,), np.float32)
@@ -87,13 +93,18 @@ class SchedulerEnv(gym.Env):
         trace = self.traces[int(rng.integers(len(self.traces)))]
         latency = self._latency[trace]
         offset = float(rng.uniform(0.0, latency.link.trace.duration_s)) if latency.link else 0.0
+        if len(self._controls) > 1:
+            self.control = self._controls[int(rng.integers(len(self._controls)))]
+        if len(self.difficulties) > 1:
+            self.difficulty = self.difficulties[int(rng.integers(len(self.difficulties)))]
         self._pipeline.reset(latency)
         self.flight = SimFlight(
             generate_world(world_seed, self.difficulty), self._pipeline, self.control,
             time_limit_s=self.episode_s, seed=int(rng.integers(2**31)), link_offset_s=offset,
         )  # fmt: skip
         self._last_distance = 0.0
-        info = {"world_seed": world_seed, "trace": trace, "offset_s": offset}
+        info = {"world_seed": world_seed, "trace": trace, "offset_s": offset,
+                "difficulty": self.difficulty, "speed_m_s": self.control.v_max_m_s}
         return self._obs(), info
 
     def step(self, action):

@@ -59,7 +59,7 @@ def fit(seeds: list[int], frames_per_world: int, out: Path) -> dict:
 
 
 def fly_frames(seed: int, difficulty: str, ahead_m: float, every: int = 3,
-               max_frames: int = 600, speed_m_s: float = 2.0):  # fmt: skip
+               max_frames: int = 150, speed_m_s: float = 2.0):  # fmt: skip
     """(gray frames, labels) of the expert flying world ``seed``: every ``every``-th frame,
     label 2 novel / 1 seen / 0 open (module doc)."""
     from codrone.sim.expert import Expert
@@ -113,18 +113,19 @@ def roc_auc(pos: np.ndarray, neg: np.ndarray) -> float:
     return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
 
 
-def roc(seeds: list[int], ahead_m: float, stats: Path,
+def roc(seeds: list[int], ahead_m: float, stats: Path, max_frames: int = 150,
         difficulties: tuple[str, ...] = ("novel", "medium")) -> dict:  # fmt: skip
     policy, model = NavNetPolicy("gray"), NoveltyModel(stats)
     scores: dict[int, list[np.ndarray]] = {0: [], 1: [], 2: []}
     for d in difficulties:
         for seed in seeds:
-            gray, labels = fly_frames(seed, d, ahead_m)
+            gray, labels = fly_frames(seed, d, ahead_m, max_frames=max_frames)
             sc = model.scores(navnet_features(gray, policy))
             for lab in scores:
                 scores[lab].append(sc[labels == lab])
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in scores.items()}
     return {"seeds": seeds, "difficulties": list(difficulties), "ahead_m": ahead_m,
+            "frames_per_world": max_frames, "every": 3,
             "frames": {"novel": len(cat[2]), "seen": len(cat[1]), "open": len(cat[0])},
             "median_score": {n: float(np.median(cat[k])) if len(cat[k]) else None
                              for n, k in (("novel", 2), ("seen", 1), ("open", 0))},
@@ -144,13 +145,14 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seeds", default="7100-7105", help="held-out world seeds")
     r.add_argument("--ahead-m", type=float, default=15.0)
     r.add_argument("--stats", type=Path, default=default_stats("gray"))
+    r.add_argument("--max-frames", type=int, default=150, help="kept frames per world")
     r.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     if args.cmd == "fit":
         meta = fit(parse_seeds(args.seeds), args.frames_per_world, args.out)
         print(f"{meta['frames']} frames of seeds {meta['seeds']} -> {args.out}")
         return 0
-    res = roc(parse_seeds(args.seeds), args.ahead_m, args.stats)
+    res = roc(parse_seeds(args.seeds), args.ahead_m, args.stats, args.max_frames)
     print(json.dumps(res, indent=1))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -76,6 +76,8 @@ def train_scheduler(
     progress: bool = True,
     vec: str = "subproc",
     state: str = "paper",
+    difficulties: tuple[str, ...] = ("medium",),
+    speeds: tuple[float, ...] = (2.0,),
 ) -> dict[str, Any]:
     """Train, export, plot; returns a summary (also written beside ``out`` as JSON)."""
     import torch
@@ -84,7 +86,8 @@ def train_scheduler(
 
     torch.set_num_threads(1)
     torch.manual_seed(seed)
-    kwargs = {"family": family, "reward": reward, "episode_s": episode_s, "state": state}
+    kwargs = {"family": family, "reward": reward, "episode_s": episode_s, "state": state,
+              "difficulty": tuple(difficulties), "speed_m_s": tuple(speeds)}
     thunks = [_make_env(i, seed, kwargs) for i in range(envs)]
     venv = (SubprocVecEnv(thunks, start_method="forkserver") if vec == "subproc"
             else DummyVecEnv(thunks))  # fmt: skip
@@ -114,8 +117,11 @@ def train_scheduler(
     venv.close()
     name = "adadrone" if family == "adadrone" else "a2c" if state == "extended" else "a2c-paper"
     command = (f"codrone train scheduler --family {family} --steps {steps} --envs {envs} "
-               f"--seed {seed} --reward {reward} --episode-s {episode_s:g} --state {state}")
+               f"--seed {seed} --reward {reward} --episode-s {episode_s:g} --state {state} "
+               f"--difficulty {' '.join(difficulties)} "
+               f"--speed {' '.join(f'{v:g}' for v in speeds)}")
     meta = {"name": name, "action_set": family, "state": state, "reward": reward, "steps": steps,
+            "difficulties": list(difficulties), "speeds": list(speeds),
             "seed": seed, "episode_s": episode_s, "command": command}  # fmt: skip
     path = export_actor(model, out, meta)
     summary = {**meta, "weights": str(path), "wall_s": wall, "episodes": len(curve),
@@ -182,6 +188,12 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--reward", choices=("qon", "qon+safety", "qon-rate"), default="qon-rate")
     p.add_argument("--episode-s", type=float, default=60.0, help="flight length, sim s")
+    from sitl_bridge.world import WORLD_DIFFICULTIES
+
+    p.add_argument("--difficulty", nargs="+", default=["medium"], choices=WORLD_DIFFICULTIES,
+                   help="world kinds (levels or mixes), one drawn per episode")
+    p.add_argument("--speed", nargs="+", type=float, default=[2.0],
+                   help="V_max values, m/s, one drawn per episode")
     p.add_argument("--state", choices=sorted(STATE_SIZES), default="paper",
                    help="paper: <θ, p, ap, w> (a2c-paper); extended: + novelty, depth risk "
                         "and age, speed (a2c)")  # fmt: skip
@@ -192,7 +204,8 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
 def run_train_scheduler_cli(args: argparse.Namespace) -> int:
     out = args.out or f"out/scheduler/scheduler_{args.family}_{args.reward}_s{args.seed}.npz"
     s = train_scheduler(args.family, args.steps, args.envs, args.seed, args.reward,
-                        args.episode_s, out, args.plot, state=args.state)  # fmt: skip
+                        args.episode_s, out, args.plot, state=args.state,
+                        difficulties=tuple(args.difficulty), speeds=tuple(args.speed))  # fmt: skip
     ends: dict[str, int] = {}
     for c in s["curve"]:
         ends[c["end"]] = ends.get(c["end"], 0) + 1
