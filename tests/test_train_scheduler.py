@@ -25,3 +25,14 @@ def test_a2c_trains_and_its_actor_loads_without_the_training_stack(tmp_path):
     rng = np.random.default_rng(0)
     xs = rng.uniform(-1, 1, (20, 4)).astype(np.float32)
     assert all(m.choose(x, rng) in CODRONE_ACTIONS for x in xs)
+
+
+def test_the_extended_actor_trains_on_mixes_and_speeds_within_1e4_flops(tmp_path):
+    out = tmp_path / "ext.npz"
+    s = train_scheduler(steps=100, envs=1, seed=2, episode_s=3.0, out=out, progress=False,
+                        vec="dummy", state="extended", difficulties=("mixed", "medium"),
+                        speeds=(1.0, 3.0))  # fmt: skip
+    assert s["name"] == "a2c" and s["export_agreement"] == 1.0
+    assert "--state extended --difficulty mixed medium --speed 1 3" in s["command"]
+    m = MlpScheduler(out)
+    assert m.inputs == 8 and m.flops() <= 1e4
