@@ -1,0 +1,77 @@
+"""Fly learned schedulers from weight files (and shipped or fixed ones by name) on the same
+held-out worlds, traces and speeds; print one markdown row per scheduler, pooled.
+
+    python tools/compare_schedulers.py --seeds 7200-7201 --difficulty mixed medium \\
+        --speed 2 3 --trace bw2 --time-limit 90 \\
+        a2c-paper onboard trained-ext=out/sched/a2c_extended_8k.npz \\
+        trained-paper=out/sched/a2c_paper_8k.npz
+
+A ``NAME=FILE`` argument loads ``FILE`` (any `codrone train scheduler` export); a bare name
+is :func:`navcore.scheduler.make_scheduler`'s. Flights are seeded by the world seed; NavNet
+runs on onnxruntime (novelty features on torch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from codrone.seeds import parse_seeds
+
+
+def fly(spec: str, seed: int, difficulty: str, speed: float, trace: str, time_limit: float) -> dict:
+    from codrone.sim.flight import fly_scheduled
+    from codrone.sim.latency_files import make_latency
+    from codrone.sim.pipeline import Pipeline
+    from navcore.caa import ControlParams
+    from navcore.scheduler import MlpScheduler, make_scheduler, reads_extended
+    from sitl_bridge.world import generate_world
+
+    name, _, path = spec.partition("=")
+    scheduler = MlpScheduler(path, name) if path else make_scheduler(name)
+    latency = make_latency("jetson-nano", "gpu-workstation", trace, 40.0)
+    pipeline = Pipeline(latency, scheduler.nav_colour, 0.25, nav_runtime="onnx",
+                        novelty=reads_extended(scheduler))
+    rec = fly_scheduled(generate_world(seed, difficulty), scheduler, pipeline,
+                        ControlParams(v_max_m_s=speed), time_limit, seed=seed, trace=trace)
+    depth = sum(v for k, v in rec.actions.items() if "depth" in k)
+    return {"scheduler": name, "seed": seed, "difficulty": difficulty, "speed": speed,
+            "distance_m": rec.distance_m, "end": rec.end_reason,
+            "e2e_mean_ms": rec.e2e_ms.get("mean"), "depth_share": depth}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("schedulers", nargs="+")
+    ap.add_argument("--seeds", default="7200-7201")
+    ap.add_argument("--difficulty", nargs="+", default=["mixed", "medium"])
+    ap.add_argument("--speed", nargs="+", type=float, default=[2.0, 3.0])
+    ap.add_argument("--trace", default="bw2")
+    ap.add_argument("--time-limit", type=float, default=90.0)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    rows = [fly(s, seed, d, v, args.trace, args.time_limit) for s in args.schedulers
+            for seed in parse_seeds(args.seeds) for d in args.difficulty for v in args.speed]
+    print("| scheduler | flights | mean m | e2e mean ms | depth share | ends |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for s in args.schedulers:
+        name = s.partition("=")[0]
+        mine = [r for r in rows if r["scheduler"] == name]
+        ends: dict[str, int] = {}
+        for r in mine:
+            ends[r["end"]] = ends.get(r["end"], 0) + 1
+        print(f"| {name} | {len(mine)} | {np.mean([r['distance_m'] for r in mine]):.1f} | "
+              f"{np.mean([r['e2e_mean_ms'] for r in mine]):.0f} | "
+              f"{np.mean([r['depth_share'] for r in mine]):.2f} | "
+              f"{', '.join(f'{k} {v}' for k, v in sorted(ends.items()))} |")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
