@@ -49,10 +49,11 @@ class NoveltyModel:
     def scores(self, fs: np.ndarray) -> np.ndarray:
         """:meth:`score` for a batch (N, 128)."""
         z = (np.asarray(fs, np.float32) - self.mean) @ self.whiten
-        return np.sqrt(np.einsum("ij,ij->i", z, z)) / self.d_ref
+        out: np.ndarray = np.sqrt(np.einsum("ij,ij->i", z, z)) / self.d_ref
+        return out
 
     def flops(self) -> int:
-        n = self.mean.shape[0]
+        n = int(self.mean.shape[0])
         return 2 * n * n + 3 * n  # centre, whiten (multiply-add), square-sum
 
 
