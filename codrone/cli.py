@@ -9,9 +9,10 @@ codrone bench nav   NavNet (gray) vs the RGB baseline: size, MACs, inference tim
 codrone bench flight  simulated-time flight speed-ups, before vs after in one run
 codrone bench edge  N simulated drones against a local edge: throughput, latency, batching
 codrone bench scheduler  one scheduling decision's FLOPs and time, novelty apart
+codrone bench depth depth accuracy per obstacle class (seen / novel / moving), models side by side
 codrone train       make the navigation dataset, train NavNet, evaluate it offline
 codrone eval        closed-loop flights in simulated time; `eval paper`: the paper's evaluation
-codrone vlm-standin the VLM stand-in endpoint (a map pilot, not a VLM) for SITL and CI
+codrone vlm-standin the VLM stand-in endpoint (a perception or map pilot, not a VLM) for SITL and CI
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ def _add_companion(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--decision-log", help="JSON-lines decision log path")
     p.add_argument("--v-max", dest="v_max_m_s", type=float, help="V_max, m/s")
+    p.add_argument("--caa", choices=("paper", "steer"),
+                   help="CAA: the paper's (default) or ours (docs/caa-steer.md)")  # fmt: skip
     p.add_argument("--altitude", dest="cruise_altitude_m", type=float, help="cruise altitude, m")
     p.add_argument(
         "--autopilot-wait",
@@ -129,7 +132,8 @@ def _run_companion(args: argparse.Namespace) -> int:
     from runtime_kit.errors import EXIT_STARTUP_FAILED, StartupError
 
     keys = ("connection_url", "camera_url", "policy", "autostart", "flight_duration_s",
-            "decision_log", "v_max_m_s", "cruise_altitude_m", "autopilot_wait_s")  # fmt: skip
+            "decision_log", "v_max_m_s", "cruise_altitude_m", "autopilot_wait_s",
+            "caa")  # fmt: skip
     logger = logging.getLogger("codrone")
 
     async def run_then_arm_exit_guard() -> int:
@@ -218,7 +222,7 @@ def _add_demo(sub: argparse._SubParsersAction, selected: str | None) -> None:
 
 
 def _add_vlm_standin(sub: argparse._SubParsersAction, selected: str | None) -> None:
-    p = sub.add_parser("vlm-standin", help="the VLM stand-in endpoint (privileged map pilot)")
+    p = sub.add_parser("vlm-standin", help="the VLM stand-in endpoint (perception or map pilot)")
     if _wanted("vlm-standin", selected):
         from codrone.vlm.standin_cli import add_standin_arguments, run_standin_cli
 
@@ -274,6 +278,18 @@ def _add_bench(sub: argparse._SubParsersAction, selected: str | None) -> None:
 
         add_bench_scheduler_arguments(sched)
     sched.set_defaults(func=_run_bench_scheduler)
+    depth = bench.add_parser("depth", help="depth accuracy per obstacle class and kind")
+    if _wanted("bench", selected):
+        from codrone.bench.depth import add_bench_depth_arguments
+
+        add_bench_depth_arguments(depth, difficulties)
+    depth.set_defaults(func=_run_bench_depth)
+
+
+def _run_bench_depth(args: argparse.Namespace) -> int:
+    from codrone.bench.depth import run_bench_depth_cli
+
+    return run_bench_depth_cli(args)
 
 
 def _run_bench_sim(args: argparse.Namespace) -> int:

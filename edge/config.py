@@ -63,11 +63,14 @@ class EdgeSettings:
     drone_width_cols: float = setting(20.0, gt=0.0, le=100_000.0)
     t_low: float = setting(0.3, ge=0.0, le=1.0)
     t_high: float = setting(0.7, ge=0.0, le=1.0)
+    caa: str = "paper"  # the paper's CAA, or "steer": ours (navcore.steer)
     d_low_m: float = setting(8.0, gt=0.0, le=10_000.0)
     d_high_m: float = setting(3.5, gt=0.0, le=10_000.0)
 
     def __post_init__(self) -> None:
         check_numbers(self)  # finite and in its field's range, every number
+        if self.caa not in ("paper", "steer"):
+            raise SettingsError(f"caa must be paper or steer, got {self.caa!r}")
         if self.access_log not in ("all", "sampled", "errors", "off"):
             raise SettingsError(
                 f"access_log must be all, sampled, errors or off, got {self.access_log!r}"

@@ -21,7 +21,7 @@ from codrone.paper_eval.store import ResultStore, code_version
 
 ALL_KEYWORDS = frozenset({"world", "policy", "control", "time_limit_s", "decision_hz",
                           "scheduler", "vlm", "trace", "rtt_ms", "profile", "edge_profile",
-                          "deadline_ms"})  # fmt: skip
+                          "deadline_ms", "vlm_pilot"})  # fmt: skip
 LATENCY = {"profile": "jetson-nano", "edge_profile": "gpu-workstation", "deadline_ms": 250.0}
 
 
@@ -92,6 +92,9 @@ def test_every_method_flies_here_and_only_when_the_flight_takes_what_it_names():
     assert {s.trace for s in codrone} == set(cfg.grid.traces)
     assert codrone[0].fly_keywords() == {"scheduler": "a2c", "vlm": "standin", "rtt_ms": 40.0,
                                          "trace": codrone[0].trace, **LATENCY}  # fmt: skip
+    mappilot = [s for s in specs if s.method == "codrone-mappilot"]  # the upper bound's row
+    assert mappilot and mappilot[0].fly_keywords()["vlm_pilot"] == "map"
+    assert "vlm_pilot" not in codrone[0].fly_keywords()  # CoDrone: the perception pilot
     local = [s for s in specs if s.method == "local"]  # scheduled, but no link: no trace axis
     assert all(s.trace is None and s.fly_keywords() == {"scheduler": "local", **LATENCY}
                for s in local)  # fmt: skip
@@ -355,4 +358,28 @@ def test_vlm_stall_false_flies_only_the_papers_two_triggers(monkeypatch):
     bad = FlightSpec("c", "navnet", "medium", 4000, 2.0, 0.5, 10.0, "bw4",
                      (*base, ("vlm_stall", "no")))  # fmt: skip
     with pytest.raises(ValueError, match="vlm_stall must be true or false"):
+        fly_spec(bad.to_dict())
+
+
+def test_vlm_pilot_picks_the_stand_ins_pilot(monkeypatch):
+    import codrone.sim.vlm
+    from codrone.paper_eval.flight import fly_spec
+
+    built = []
+    monkeypatch.setattr(
+        codrone.sim.vlm,
+        "sim_vlm_named",
+        lambda mode, world, seed=None, params=None: built.append(params),
+    )
+    base = (("scheduler", "a2c"), ("vlm", "standin"))
+    for pilot in ("map", "perception"):
+        spec = FlightSpec("c", "navnet", "medium", 4000, 2.0, 0.5, 10.0, "bw4",
+                          (*base, ("vlm_pilot", pilot)))  # fmt: skip
+        fly_spec(spec.to_dict())
+    assert [p.pilot for p in built] == ["map", "perception"]
+    assert all(p.invocation.stalled_enabled for p in built)
+    assert codrone.sim.vlm.SimVlmParams().pilot == "perception"  # CoDrone's default
+    bad = FlightSpec("c", "navnet", "medium", 4000, 2.0, 0.5, 10.0, "bw4",
+                     (*base, ("vlm_pilot", "oracle")))  # fmt: skip
+    with pytest.raises(ValueError, match="vlm_pilot must be one of"):
         fly_spec(bad.to_dict())

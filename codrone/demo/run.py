@@ -5,7 +5,8 @@ Parts, in start order (each a ``codrone`` subcommand with its log in the output 
 1. the SITL bridge (``codrone sitl``): world, vehicle, camera, the PX4 stand-in;
 2. the edge (``codrone edge --depth standin``): NavNet + the stand-in depth network (a
    stand-in for Depth Anything V2) + DEGAGE + CAA — unless ``--no-edge``;
-3. the VLM stand-in endpoint (``codrone vlm-standin``: a map pilot, not a VLM) — unless
+3. the VLM stand-in endpoint (``codrone vlm-standin --pilot perception``: classical vision on
+   the images it is sent, not a VLM) — unless
    ``--no-vlm``;
 4. the companion (``codrone companion --autostart``), once the others are ready: onboard
    NavNet, the scheduler choosing ⟨l, o, c⟩ per decision, its edge link shaped by a
@@ -81,6 +82,8 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--policy", default="navnet", help="companion navigation policy (navnet, sim-simple, ...)"
     )
+    p.add_argument("--caa", choices=("paper", "steer"), default="paper",
+                   help="CAA: the paper's or ours (docs/caa-steer.md)")  # fmt: skip
     p.add_argument("--no-edge", action="store_true", help="leave the edge out: onboard only")
     p.add_argument("--no-vlm", action="store_true", help="leave the VLM stand-in out")
     p.add_argument(
@@ -151,7 +154,7 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
         "--result", str(out / "bridge.json"), "--grace", "120",
         "--end-on", "collision,deviation,time-limit", *world], out / "bridge.log",
     )  # fmt: skip
-    settings: dict[str, Any] = {}
+    settings: dict[str, Any] = {"caa": getattr(args, "caa", "paper")}
     token = secrets.token_hex(16)  # loopback only, but the edge is asked as on a network
     edge = None
     if use_edge:
@@ -159,7 +162,8 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
 
         open_link_shaper(trace or "", 0.0)  # a bad trace fails here, before anything starts
         edge_port = free_port(socket.SOCK_STREAM)
-        edge = Part("edge", ["edge", "--port", str(edge_port), "--depth", STANDIN_DEPTH],
+        edge = Part("edge", ["edge", "--port", str(edge_port), "--depth", STANDIN_DEPTH,
+                             "--caa", settings["caa"]],
                     out / "edge.log", env={"CODRONE_EDGE_TOKEN": token},
                     ready=http_ok(f"http://127.0.0.1:{edge_port}/readyz"))  # fmt: skip
         rtt_ms = float(getattr(args, "rtt_ms", 40.0))
@@ -181,7 +185,8 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     if use_vlm:
         vlm_port = free_port(socket.SOCK_STREAM)
         vlm = Part("VLM stand-in", [
-            "vlm-standin", "--seed", str(args.seed), "--difficulty", args.difficulty,
+            "vlm-standin", "--pilot", "perception", "--seed", str(args.seed),
+            "--difficulty", args.difficulty,
             "--port", str(vlm_port), "--latency", str(getattr(args, "vlm_latency", 2.5)),
             "--jitter", str(0.2 * getattr(args, "vlm_latency", 2.5)), *world],
             out / "vlm.log", ready=http_ok(f"http://127.0.0.1:{vlm_port}/health"))  # fmt: skip

@@ -54,7 +54,14 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--latency-ms", type=float, default=0.0, help="per-decision latency, ms")
     p.add_argument("--vlm", nargs="+", choices=("off", "none", "standin"), default=["off"],
                    help="VLM module: off; none (the ablation: trigger, hover, resume); "
-                        "standin (the VLM stand-in: a privileged map pilot)")  # fmt: skip
+                        "standin (the VLM stand-in, its pilot from --vlm-pilot)")  # fmt: skip
+    p.add_argument(
+        "--vlm-pilot",
+        choices=("perception", "map"),
+        default="perception",
+        help="the stand-in's pilot: perception (the images and tool results only) or map "
+        "(privileged: a pilot with a perfect map, the upper bound)",
+    )
     p.add_argument("--vlm-latency", type=float, default=2.5, help="stand-in latency, s/call")
     p.add_argument(
         "--vlm-error-rate",
@@ -87,6 +94,12 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--nav-runtime", choices=("torch", "onnx"), default="torch",
                    help="what NavNet runs on (onnx: the shipped export, ~4x cheaper)")  # fmt: skip
+    p.add_argument("--depth-model", default="standin",
+                   help="navnet+depth's depth backend: standin (the default weights) or "
+                   "standin:FILE (.pt or .onnx)")  # fmt: skip
+    p.add_argument("--caa", choices=("paper", "steer"), default="paper",
+                   help="CAA: the paper's (slow, stop) or ours (free-gap steering, closing "
+                        "rate; docs/caa-steer.md)")  # fmt: skip
     p.add_argument("--workers", type=int, default=2, help="flight processes")
     p.add_argument("--json", default=None, help="write records and aggregates here")
 
@@ -104,8 +117,19 @@ def _sim_vlm(mode: str, world, seed: int, options: dict[str, Any]):
         session=SessionParams(fallback_hover_s=options.get("hover_s", 5.0)),
         latency=StandinLatency(options.get("latency_s", 2.5), 0.2 * options.get("latency_s", 2.5)),
         error_rate=options.get("error_rate", 0.0),
+        pilot=options.get("pilot", "perception"),
     )
     return sim_vlm_named(mode, world, seed, params)
+
+
+def _sessions(vlm: Any) -> dict[str, Any]:
+    """Each VLM session's calls (proposed, the rejected included) and simulated seconds:
+    the distribution behind the aggregate's calls per session."""
+    if vlm is None:
+        return {}
+    reports = vlm.stats.reports
+    return {"vlm_session_calls": [r.proposed for r in reports],
+            "vlm_session_durations_s": [round(r.duration_s, 2) for r in reports]}  # fmt: skip
 
 
 def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
@@ -135,11 +159,11 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         try:
             record = fly_scheduled(world, scheduler, pipeline, control, job["time_limit"],
                                    seed=job["seed"], trace=job["trace"], timeline=timeline,
-                                   vlm=vlm)  # fmt: skip
+                                   vlm=vlm, caa_mode=job.get("caa", "paper"))  # fmt: skip
         finally:
             if vlm is not None:
                 vlm.close()
-        out = {"policy_arg": job["scheduler"], **record.to_dict()}
+        out = {"policy_arg": job["scheduler"], **record.to_dict(), **_sessions(vlm)}
         if timeline is not None:
             out["timeline"] = [asdict(d) for d in timeline]
         return out
@@ -147,15 +171,18 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     if name == "expert":
         policy = ExpertPolicy(world, v_max_m_s=job["speed"])
     else:
-        policy = make_sim_policy(_REGISTRY_NAME[name], job["nav_runtime"])
+        policy = make_sim_policy(
+            _REGISTRY_NAME[name], job["nav_runtime"], job.get("depth_model", "standin")
+        )
     vlm = _sim_vlm(job["vlm"], world, job["seed"], job["vlm_options"])
     try:
         record = fly(world, policy, control, time_limit_s=job["time_limit"],
-                     decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm)  # fmt: skip
+                     decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm,
+                     caa_mode=job.get("caa", "paper"))  # fmt: skip
     finally:
         if vlm is not None:
             vlm.close()
-    return {"policy_arg": name, **record.to_dict()}
+    return {"policy_arg": name, **record.to_dict(), **_sessions(vlm)}
 
 
 def run_flights(
@@ -177,6 +204,8 @@ def run_flights(
     vlm_modes: tuple[str, ...] | list[str] = ("off",),
     vlm_options: dict[str, Any] | None = None,
     nav_runtime: str = "torch",
+    depth_model: str = "standin",
+    caa: str = "paper",
 ) -> dict[str, Any]:
     """Fly every (policy, VLM mode, speed, seed) — or, with ``schedulers``, every
     (scheduler, trace, speed, seed); return ``{"config", "runs": [...]}`` where each run has its
@@ -186,7 +215,8 @@ def run_flights(
     base = {"difficulty": difficulty, "time_limit": time_limit_s, "latency_ms": latency_ms,
             "rtt_ms": rtt_ms, "profile": profile, "edge_profile": edge_profile,
             "deadline_ms": deadline_ms, "timeline": timeline,
-            "vlm_options": dict(vlm_options or {}), "nav_runtime": nav_runtime}  # fmt: skip
+            "vlm_options": dict(vlm_options or {}), "nav_runtime": nav_runtime,
+            "depth_model": depth_model, "caa": caa}  # fmt: skip
     if schedulers:
         groups = [(sch, tr, m) for sch in schedulers for tr in (traces or ["bw1"])
                   for m in vlm_modes]  # fmt: skip
@@ -223,7 +253,8 @@ def run_flights(
             runs.append(run)
     config = {"difficulty": difficulty, "seeds": seeds, "time_limit_s": time_limit_s,
               "decision_latency_ms": latency_ms, "decision_hz": 10.0, "nav_runtime": nav_runtime,
-              "vlm_options": dict(vlm_options or {})}  # fmt: skip
+              "vlm_options": dict(vlm_options or {}), "depth_model": depth_model,
+              "caa": caa}  # fmt: skip
     if schedulers:
         config.update(traces=traces, rtt_ms=rtt_ms, profile=profile, edge_profile=edge_profile,
                       deadline_ms=deadline_ms)  # fmt: skip
@@ -267,13 +298,19 @@ def run_eval_cli(args: argparse.Namespace) -> int:
 
     timeline_path = getattr(args, "timeline", None)
     options = {"latency_s": args.vlm_latency, "error_rate": args.vlm_error_rate,
-               "hover_s": args.vlm_hover, "stall": not args.no_vlm_stall}  # fmt: skip
+               "hover_s": args.vlm_hover, "stall": not args.no_vlm_stall,
+               "pilot": args.vlm_pilot}  # fmt: skip
+    if "standin" in args.vlm:
+        print(f"VLM stand-in pilot: {args.vlm_pilot}"
+              + (" (privileged: a pilot with a perfect map)" if args.vlm_pilot == "map" else
+                 " (the images and tool results only)"))  # fmt: skip
     result = run_flights(
         args.policy, parse_seeds(args.seeds), args.speed, args.difficulty, args.time_limit,
         args.latency_ms, args.workers, schedulers=args.scheduler, traces=args.trace,
         rtt_ms=args.rtt_ms, profile=args.profile, edge_profile=args.edge_profile,
         deadline_ms=args.deadline_ms, timeline=bool(timeline_path), vlm_modes=args.vlm,
-        vlm_options=options, nav_runtime=args.nav_runtime,
+        vlm_options=options, nav_runtime=args.nav_runtime, depth_model=args.depth_model,
+        caa=args.caa,
     )  # fmt: skip
     print(format_runs(result))
     if timeline_path:

@@ -8,7 +8,8 @@ on the simulated vehicle, stepping the simulator until within tolerance or a tim
 the stand-in pilot behind :class:`cloud_tools.standin.StandinEndpoint`, whose modelled
 latency (default 2.5 ± 0.5 s) the simulator spends hovering. Modes:
 
-- ``standin``: the VLM stand-in (a privileged map pilot, not a VLM);
+- ``standin``: the VLM stand-in (not a VLM), its pilot ``SimVlmParams.pilot``: ``perception``
+  (the images and tool results only; the default) or ``map`` (privileged: the upper bound);
 - ``none``: the paper's ablation, "CoDrone w/o VLM": the same triggers, then hover
   ``fallback_hover_s`` and resume.
 
@@ -20,8 +21,10 @@ of a move, the newest frame's occupancy from the flight's own depth source
 (:func:`session_depth`: the true depth for ``navnet+gtdepth``, the stand-in depth network
 for ``navnet+depth`` and for scheduled flights) is checked along the direction of the
 remaining motion; an obstacle inside the stop distance ends the move where the drone is,
-and the result says so. A flight without a depth source (``navnet``, ``expert``, …) has
-no stop: its results say so.
+and the result says so. With our CAA (``caa_mode="steer"``) the move also stops when
+something closes in along it faster than the drone can stop (the rule the flight's own
+CAA and the companion's executor use: :func:`navcore.motion_stop.check_motion`). A flight
+without a depth source (``navnet``, ``expert``, …) has no stop: its results say so.
 """
 
 from __future__ import annotations
@@ -39,17 +42,22 @@ from cloud_tools.governor import Command
 from cloud_tools.prompt import encode_jpeg
 from cloud_tools.session import SessionAborted, SessionParams, SessionReport, VlmSession
 from cloud_tools.standin import StandinBrain, StandinEndpoint, StandinErrors, StandinLatency
+from cloud_tools.standin_perception import PerceptionPilot
 from codrone.vlm.standin_pilot import MapPilot
 from navcore.decision import NavDecision
 from navcore.degage import DegageParams, DegageState, degage
 from navcore.invocation import InvocationParams, InvocationStrategy, Observation, risk_ahead
 from navcore.motion_stop import UNSEEN_NOTE, MotionCheck, check_motion, stop_result
 from navcore.pose import Pose, off_target, primitive_timeout_s
+from navcore.steer import Grid, remember
 from sitl_bridge.camera import Frame
 from sitl_bridge.sim import SimCore
 from sitl_bridge.world import WorldSpec
 
 VLM_MODES = ("off", "none", "standin")
+# The stand-in's pilots: perception (the request's images and tool results only: the
+# default) and map (privileged: the world's road and obstacles; the upper bound).
+STANDIN_PILOTS = ("perception", "map")
 
 
 @dataclass(frozen=True)
@@ -62,6 +70,7 @@ class SimVlmParams:
     session: SessionParams = field(default_factory=SessionParams)
     latency: StandinLatency = field(default_factory=StandinLatency)
     error_rate: float = 0.0
+    pilot: str = "perception"  # the stand-in's pilot: STANDIN_PILOTS
     position_tolerance_m: float = 0.3
     yaw_tolerance_deg: float = 2.0
     speed_m_s: float = 0.8  # sizes a move's timeout, with the margin below
@@ -122,9 +131,12 @@ class SimExecutor:
         frame: Callable[[], Frame | None],
         params: SimVlmParams,
         depth: SessionDepth | None = None,
+        caa_mode: str = "paper",
     ) -> None:
         self.sim, self.t0, self._advance, self._frame, self.params = sim, t0, advance, frame, params
-        self.depth = depth
+        self.depth, self.caa_mode = depth, caa_mode
+        self._grids: tuple[Grid, ...] = ()  # steer: the last grids, flight-time stamped
+        self._grid_seq: int | None = None
         self.stops = 0  # moves cut short by an obstacle
 
     def now(self) -> float:
@@ -159,7 +171,12 @@ class SimExecutor:
     def _check(self, pose: Pose, target: Pose) -> MotionCheck:
         frame = self._frame()
         occ = self.depth.occupancy(frame) if self.depth is not None and frame else None
-        return check_motion(pose, target, occ)
+        if self.caa_mode != "steer" or occ is None or frame is None:
+            return check_motion(pose, target, occ)
+        if frame.seq != self._grid_seq:
+            self._grids = remember(self._grids, occ, frame.t_capture_s - self.t0)
+            self._grid_seq = frame.seq
+        return check_motion(pose, target, occ, grids=self._grids, speed_m_s=self.params.speed_m_s)
 
     async def execute(self, command: Command) -> str:
         q = self.params
@@ -222,6 +239,8 @@ class SimVlm:
             raise ValueError(f"mode must be 'none' or 'standin', got {mode!r}")
         self.world, self.mode = world, mode
         self.params = params or SimVlmParams()
+        if self.params.pilot not in STANDIN_PILOTS:
+            raise ValueError(f"pilot must be one of {STANDIN_PILOTS}, got {self.params.pilot!r}")
         self.seed = seed
         self.strategy = InvocationStrategy(self.params.invocation)
         self.stats = SimVlmStats()
@@ -239,7 +258,8 @@ class SimVlm:
     def session(self, trigger: str, executor: SimExecutor) -> SessionReport:
         endpoint = None
         if self.mode == "standin":
-            brain = StandinBrain(MapPilot(self.world), StandinErrors(self.params.error_rate),
+            brain = StandinBrain(standin_pilot(self.params.pilot, self.world),
+                                 StandinErrors(self.params.error_rate),
                                  seed=self.seed * 1009 + self.stats.sessions)  # fmt: skip
             endpoint = StandinEndpoint(brain, self.params.latency, executor.wait)
         session = VlmSession(executor, endpoint, self.params.session, sink=lambda r: None)
@@ -261,6 +281,16 @@ class SimVlm:
 
     def close(self) -> None:
         self._runner.close()
+
+
+def standin_pilot(name: str, world: WorldSpec) -> PerceptionPilot | MapPilot:
+    """The stand-in's pilot by name: ``perception`` (sees only the request) or ``map`` (reads
+    ``world``: a pilot with a perfect map). Raises ValueError on another name."""
+    if name == "perception":
+        return PerceptionPilot()
+    if name == "map":
+        return MapPilot(world)
+    raise ValueError(f"unknown stand-in pilot {name!r}: {', '.join(STANDIN_PILOTS)}")
 
 
 def sim_vlm_named(
