@@ -188,9 +188,7 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--reward", choices=("qon", "qon+safety", "qon-rate"), default="qon-rate")
     p.add_argument("--episode-s", type=float, default=60.0, help="flight length, sim s")
-    from sitl_bridge.world import WORLD_DIFFICULTIES
-
-    p.add_argument("--difficulty", nargs="+", default=["medium"], choices=WORLD_DIFFICULTIES,
+    p.add_argument("--difficulty", nargs="+", default=["medium"],
                    help="world kinds (levels or mixes), one drawn per episode")
     p.add_argument("--speed", nargs="+", type=float, default=[2.0],
                    help="V_max values, m/s, one drawn per episode")
@@ -202,6 +200,11 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_train_scheduler_cli(args: argparse.Namespace) -> int:
+    from sitl_bridge.world import WORLD_DIFFICULTIES  # here: the parser imports no simulator
+
+    bad = sorted(set(args.difficulty) - set(WORLD_DIFFICULTIES))
+    if bad:
+        raise SystemExit(f"--difficulty must be among {WORLD_DIFFICULTIES}, got {bad}")
     out = args.out or f"out/scheduler/scheduler_{args.family}_{args.reward}_s{args.seed}.npz"
     s = train_scheduler(args.family, args.steps, args.envs, args.seed, args.reward,
                         args.episode_s, out, args.plot, state=args.state,
