@@ -8,6 +8,7 @@ codrone bench sim   how fast the simulated-time core runs
 codrone bench nav   NavNet (gray) vs the RGB baseline: size, MACs, inference time
 codrone bench flight  simulated-time flight speed-ups, before vs after in one run
 codrone bench edge  N simulated drones against a local edge: throughput, latency, batching
+codrone bench scheduler  one scheduling decision's FLOPs and time, novelty apart
 codrone bench depth depth accuracy per obstacle class (seen / novel / moving), models side by side
 codrone train       make the navigation dataset, train NavNet, evaluate it offline
 codrone eval        closed-loop flights in simulated time; `eval paper`: the paper's evaluation
@@ -216,6 +217,12 @@ def _add_edge(sub: argparse._SubParsersAction, selected: str | None) -> None:
         p.set_defaults(func=run_edge_cli)
 
 
+def _run_bench_scheduler(args: argparse.Namespace) -> int:
+    from codrone.bench.scheduler import run_bench_scheduler_cli
+
+    return run_bench_scheduler_cli(args)
+
+
 def _run_bench_edge(args: argparse.Namespace) -> int:
     from codrone.bench.edge import run_bench_edge_cli
 
@@ -291,6 +298,12 @@ def _add_bench(sub: argparse._SubParsersAction, selected: str | None) -> None:
 
         add_bench_edge_arguments(edge)
     edge.set_defaults(func=_run_bench_edge)
+    sched = bench.add_parser("scheduler", help="a scheduling decision: FLOPs and time")
+    if _wanted("bench", selected):
+        from codrone.bench.scheduler import add_bench_scheduler_arguments
+
+        add_bench_scheduler_arguments(sched)
+    sched.set_defaults(func=_run_bench_scheduler)
     depth = bench.add_parser("depth", help="depth accuracy per obstacle class and kind")
     if _wanted("bench", selected):
         from codrone.bench.depth import add_bench_depth_arguments

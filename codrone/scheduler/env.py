@@ -2,7 +2,9 @@
 simulated-time flight (:class:`codrone.sim.flight.SimFlight`) through the latency model
 and a bandwidth trace.
 
-- observation: ⟨θ, p, ap, w⟩ normalised to [-1, 1]⁴ (:func:`navcore.scheduler.features`);
+- observation: ⟨θ, p, ap, w⟩ normalised to [-1, 1]⁴ (``state="paper"``) or the extended
+  state's 8 inputs (``state="extended"``: + novelty, the last depth reply's window risk
+  and age, the speed command; :func:`navcore.scheduler.features`);
 - action: an index into the family's distinct actions — ``codrone``: the 8 of
   :data:`navcore.scheduler.CODRONE_ACTIONS` (gray NavNet); ``adadrone``: the 4 ⟨l, c⟩ of
   :data:`~navcore.scheduler.ADADRONE_ACTIONS` (RGB NavNet, no depth);
@@ -16,7 +18,8 @@ and a bandwidth trace.
   capture), so a step carries the paper's "more good decisions per second" incentive
   directly, plus the same ``-collision_penalty``.
 
-Each reset draws a world seed from ``seeds`` (held out from the evaluation's ≥ 3000), a
+Each reset draws a world seed from ``seeds``, a world kind from ``difficulty`` and a
+speed from ``speed_m_s`` when they are tuples, (held out from the evaluation's ≥ 3000), a
 trace from ``traces`` and a start offset into it, all from the env's seeded generator.
 """
 
@@ -31,7 +34,7 @@ from codrone.sim.flight import SimFlight
 from codrone.sim.latency_files import make_latency
 from codrone.sim.pipeline import Pipeline
 from navcore.caa import ControlParams
-from navcore.scheduler import ACTION_SETS
+from navcore.scheduler import ACTION_SETS, STATE_SIZES
 from sitl_bridge.world import generate_world
 
 REWARDS = ("qon", "qon+safety", "qon-rate")
@@ -47,29 +50,38 @@ class SchedulerEnv(gym.Env):
         family: str = "codrone",
         seeds: range | list[int] = TRAIN_SEEDS,
         traces: tuple[str, ...] = ("bw1", "bw2", "bw3", "bw4"),
-        speed_m_s: float = 2.0,
+        speed_m_s: float | tuple[float, ...] = 2.0,
         episode_s: float = 60.0,
         rtt_ms: float = 40.0,
         onboard: str = "jetson-nano",
         edge: str = "gpu-workstation",
-        difficulty: str = "medium",
+        difficulty: str | tuple[str, ...] = "medium",
         reward: str = "qon",
         collision_penalty: float = 50.0,
         progress_weight: float = 1.0,
         deadline_s: float = 0.25,
+        state: str = "paper",
     ) -> None:
-        if family not in ACTION_SETS or reward not in REWARDS:
-            raise ValueError(f"family in {sorted(ACTION_SETS)}, reward in {REWARDS}")
+        if family not in ACTION_SETS or reward not in REWARDS or state not in STATE_SIZES:
+            raise ValueError(f"family in {sorted(ACTION_SETS)}, reward in {REWARDS}, "
+                             f"state in {sorted(STATE_SIZES)}")  # fmt: skip
+        self.state, self.n_inputs = state, STATE_SIZES[state]
         self.family, self.actions = family, ACTION_SETS[family]
         self.seeds, self.traces = list(seeds), tuple(traces)
-        self.control = ControlParams(v_max_m_s=speed_m_s)
-        self.episode_s, self.difficulty, self.reward_kind = episode_s, difficulty, reward
+        # Several speeds or world kinds: each reset draws one (after the seed and trace).
+        speeds = (speed_m_s,) if isinstance(speed_m_s, (int, float)) else tuple(speed_m_s)
+        self._controls = [ControlParams(v_max_m_s=float(v)) for v in speeds]
+        self.control = self._controls[0]
+        self.difficulties = (difficulty,) if isinstance(difficulty, str) else tuple(difficulty)
+        self.difficulty = self.difficulties[0]
+        self.episode_s, self.reward_kind = episode_s, reward
         self.collision_penalty, self.progress_weight = collision_penalty, progress_weight
         self.action_space = gym.spaces.Discrete(len(self.actions))
-        self.observation_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (self.n_inputs,), np.float32)
         self._latency = {t: make_latency(onboard, edge, t, rtt_ms) for t in self.traces}
         nav = "rgb" if family == "adadrone" else "gray"
-        self._pipeline = Pipeline(self._latency[self.traces[0]], nav, deadline_s)
+        self._pipeline = Pipeline(self._latency[self.traces[0]], nav, deadline_s,
+                                  novelty=state == "extended")  # fmt: skip
         self.flight: SimFlight | None = None
         self._last_distance = 0.0
 
@@ -81,14 +93,19 @@ class SchedulerEnv(gym.Env):
         trace = self.traces[int(rng.integers(len(self.traces)))]
         latency = self._latency[trace]
         offset = float(rng.uniform(0.0, latency.link.trace.duration_s)) if latency.link else 0.0
+        if len(self._controls) > 1:
+            self.control = self._controls[int(rng.integers(len(self._controls)))]
+        if len(self.difficulties) > 1:
+            self.difficulty = self.difficulties[int(rng.integers(len(self.difficulties)))]
         self._pipeline.reset(latency)
         self.flight = SimFlight(
             generate_world(world_seed, self.difficulty), self._pipeline, self.control,
             time_limit_s=self.episode_s, seed=int(rng.integers(2**31)), link_offset_s=offset,
         )  # fmt: skip
         self._last_distance = 0.0
-        info = {"world_seed": world_seed, "trace": trace, "offset_s": offset}
-        return self.flight.features(), info
+        info = {"world_seed": world_seed, "trace": trace, "offset_s": offset,
+                "difficulty": self.difficulty, "speed_m_s": self.control.v_max_m_s}
+        return self._obs(), info
 
     def step(self, action):
         assert self.flight is not None, "call reset() first"
@@ -116,7 +133,11 @@ class SchedulerEnv(gym.Env):
         if end is not None:
             info["end_reason"] = end
             info["distance_m"] = float(self.flight.truth.distance_m)
-        return self.flight.features(), reward, terminated, truncated, info
+        return self._obs(), reward, terminated, truncated, info
+
+    def _obs(self) -> np.ndarray:
+        assert self.flight is not None
+        return self.flight.features()[: self.n_inputs]
 
     def close(self) -> None:
         if self.flight is not None:
