@@ -4,11 +4,13 @@ in headless Chromium; the flags refused cleanly without the viewer extra."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -67,6 +69,23 @@ def test_the_recording_holds_every_entity_and_one_frame_per_decision(recorded):
     assert rows["world/path"] == rows["flight/end"] == 1
 
 
+def _viewer_processes(web_port: int, wait_s: float = 5.0) -> list[int]:
+    """Pids whose command line serves the web viewer on ``web_port``, after up to
+    ``wait_s`` for them to go."""
+    needle = f"--web-viewer-port\0{web_port}\0".encode()
+    deadline = time.monotonic() + wait_s
+    while True:
+        found = []
+        for entry in Path("/proc").iterdir():
+            if entry.name.isdigit():
+                with contextlib.suppress(OSError):
+                    if needle in (entry / "cmdline").read_bytes():
+                        found.append(int(entry.name))
+        if not found or time.monotonic() > deadline:
+            return found
+        time.sleep(0.1)
+
+
 def test_codrone_view_draws_the_recording_in_headless_chromium(recorded, tmp_path):
     if chromium_path() is None:
         pytest.skip("chromium is not installed (apt-get install chromium; .ci/run installs it)")
@@ -88,6 +107,7 @@ def test_codrone_view_draws_the_recording_in_headless_chromium(recorded, tmp_pat
     finally:
         proc.terminate()
         proc.wait(15)
+    assert _viewer_processes(web) == [], "the viewer outlived codrone view"
     (tmp_path / "viewer.png").write_bytes(png)
     if os.environ.get("CODRONE_WRITE_FIGURES"):  # README's screenshot comes from here
         FIGURE.write_bytes(png)

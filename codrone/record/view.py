@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -52,7 +54,10 @@ def serve(
     out = open(log_path, "ab") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
     cmd = rerun_command(["--serve-web", "--bind", HOST, "--web-viewer-port", str(web_port),
                          "--port", str(grpc_port), *([source] if source else [])])  # fmt: skip
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
+    # Its own process group: ``python -m rerun`` runs the viewer binary as a child, and
+    # stop() must take both down, or the binary outlives us and spins a core.
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                            start_new_session=True)  # fmt: skip
     deadline = time.monotonic() + START_TIMEOUT_S
     while time.monotonic() < deadline:
         if proc.poll() is not None:
@@ -67,13 +72,18 @@ def serve(
 
 
 def stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout_s)
+    """Stop the viewer and everything it started (its process group): SIGTERM, then
+    SIGKILL after ``timeout_s``."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout_s)
+    with contextlib.suppress(ProcessLookupError):  # a child that ignored SIGTERM
+        os.killpg(proc.pid, signal.SIGKILL)
 
 
 def add_view_arguments(p: argparse.ArgumentParser) -> None:
@@ -98,6 +108,8 @@ def run_view_cli(args: argparse.Namespace) -> int:
         print("codrone view: ports must be in 1..65535", file=sys.stderr)
         return 2
     grpc_port = args.grpc_port or free_tcp_port()
+    # SIGTERM (systemd, a supervisor, a test) unwinds like Ctrl-C, so the viewer is stopped.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     try:
         proc = serve(str(path), args.port, grpc_port)
     except (RuntimeError, TimeoutError) as exc:
