@@ -212,7 +212,8 @@ def find_gap(
             continue
         lo, hi = a + need / 2.0, b - need / 2.0
         held = prev_col is not None and a <= prev_col < b
-        centre = min(max(prev_col if held else want, lo), hi)
+        anchor = prev_col if held and prev_col is not None else want
+        centre = min(max(anchor, lo), hi)
         offset = abs(centre - want)
         if offset > params.max_offset_cols:
             continue
