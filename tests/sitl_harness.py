@@ -25,6 +25,22 @@ from companion.settings import load_settings
 from navcore.decision import NavDecision
 from navcore.frame import CameraFrame
 
+# The setpoint-stream bar of a SITL flight, read on the bridge's simulated clock: >= 20 Hz
+# with p99 gap <= 0.1 s. The bridge stamps a setpoint with the 100 Hz physics tick that
+# drains it, and a host that falls behind runs up to 20 ticks back to back before it
+# re-bases its clock, so one catch-up reads as a gap of up to 0.2 s that the companion did
+# not make. The worst gap is therefore held to STREAM_GAP_MAX_S, below any stall PX4 would
+# notice (the bridge's offboard loss is 1 s), not to the p99 bar.
+STREAM_GAP_P99_S = 0.1 + 1e-6  # 10 ticks, with room for the float sum of 10 x 0.01
+STREAM_GAP_MAX_S = 0.3
+
+
+def assert_stream_held(result: dict) -> None:
+    """The bridge's result shows a setpoint stream that held in OFFBOARD."""
+    assert result["setpoint_rate_hz"] >= 20.0, result
+    assert result["setpoint_gap_p99_s"] <= STREAM_GAP_P99_S, result
+    assert result["setpoint_gap_max_s"] <= STREAM_GAP_MAX_S, result
+
 
 def free_port(kind: int) -> int:
     with socket.socket(socket.AF_INET, kind) as s:

@@ -14,6 +14,7 @@ from companion.link_shaper import default_trace_dir
 from navcore.navnet import default_weights
 from tests.sitl_harness import (
     ScriptedPolicy,
+    assert_stream_held,
     companion_for,
     free_port,
     north_m,
@@ -90,7 +91,7 @@ async def test_edge_in_the_loop_survives_an_edge_crash_and_resumes(tmp_path):
             "distance_m": result["distance_m"], "end": result["end_reason"],
         })  # fmt: skip
         assert result["collisions"] == 0
-        assert result["setpoint_gap_max_s"] <= 0.1, result
+        assert_stream_held(result)
     finally:
         edge.kill()
         bridge.kill()
@@ -130,8 +131,7 @@ async def test_scheduled_offload_flies_late_replies_and_keeps_the_setpoint_strea
         })  # fmt: skip
         assert late, "no edge reply later than the decision period was flown"
         assert {r["action"] for r in rows} <= {"edge@q95", "edge+depth@q95"}
-        assert result["setpoint_rate_hz"] >= 20.0
-        assert result["setpoint_gap_p99_s"] <= 0.1 + 1e-6, result  # the bridge's 0.1 s step
+        assert_stream_held(result)
         assert result["collisions"] == 0
     finally:
         edge.kill()

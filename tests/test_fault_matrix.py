@@ -44,6 +44,7 @@ from tests.sitl_harness import (
     BridgeProcess,
     ScriptedPolicy,
     SentLog,
+    assert_stream_held,
     companion_for,
     free_port,
     north_m,
@@ -493,7 +494,7 @@ async def test_edge_slow_garbage_killed_onboard_fallback_no_setpoint_gap(tmp_pat
             floor = 0.8 / (bound_s + period_s) if name == "slow" else 5.0
             assert phase["edge_decisions"] == 0 and phase["decisions_per_s"] >= floor, phases
         assert {"timeout", "bad_reply", "connection"} <= logged
-        assert result["setpoint_gap_max_s"] <= 0.1, result
+        assert_stream_held(result)
         assert result["offboard_loss_events"] == 0
     finally:
         edge.close()
