@@ -10,7 +10,8 @@ recorder uses it too, so both kinds of flight read the same in the viewer):
 
 - ``camera/gray`` (the frame NavNet saw), ``camera/rgb`` (the frame sent for depth);
 - ``edge/depth`` (the depth map, metres), ``edge/occupancy`` (DEGAGE's grid) and
-  ``edge/occupancy_window`` (the same grid inside CAA's window, zero outside);
+  ``edge/occupancy_window`` (CAA's window: one translucent bar over the columns it checks,
+  the grid's full height, so the window shows on a clear road too, where the grid is 0);
 - ``nav/s``, ``nav/p``, ``nav/v``, ``nav/yaw_rate`` and ``latency/e2e_ms``;
 - ``scheduler/action`` (⟨l, o, c⟩ as text), ``scheduler/bandwidth_mbit_s``,
   ``scheduler/quality``; ``caa/window_risk`` and ``caa/branch`` when there are;
@@ -45,6 +46,7 @@ EXTRA_MESSAGE = (
 )
 JPEG_QUALITY = 80  # camera frames are stored JPEG-compressed: a flight stays small
 DEPTH_SCALE = 1000  # depth stored as uint16 millimetres
+WINDOW_COLOUR = (220, 60, 60, 70)  # CAA's window: translucent, the grid's bars show through
 ENTITIES = (
     "camera/gray", "camera/rgb", "edge/depth", "edge/occupancy", "edge/occupancy_window",
     "nav/s", "nav/p", "nav/v", "nav/yaw_rate", "latency/e2e_ms", "scheduler/action",
@@ -75,15 +77,19 @@ def layout(rr: Any) -> Any:
     return rrb.Blueprint(rrb.Horizontal(
         rrb.Vertical(rrb.Spatial2DView(origin="camera/gray", name="camera (NavNet)"),
                      rrb.Spatial2DView(origin="edge/depth", name="depth")),
-        rrb.Vertical(rrb.BarChartView(origin="edge/occupancy", name="occupancy (DEGAGE)"),
-                     rrb.BarChartView(origin="edge/occupancy_window", name="CAA window"),
+        rrb.Vertical(rrb.BarChartView(origin="edge", name="occupancy (DEGAGE), CAA's window",
+                                      contents=["$origin/occupancy", "$origin/occupancy_window"]),
+                     rrb.TimeSeriesView(origin="caa", name="CAA window risk"),
                      rrb.Spatial2DView(origin="camera/rgb", name="camera (sent for depth)")),
         rrb.Vertical(rrb.TimeSeriesView(origin="nav", name="s, p, v, yaw rate"),
                      rrb.TimeSeriesView(origin="latency", name="e2e latency, ms"),
                      rrb.TimeSeriesView(origin="scheduler", name="scheduler")),
         rrb.Vertical(rrb.Spatial3DView(origin="world", name="flight"),
                      rrb.TextLogView(origin="/", name="actions, VLM, end")),
-    ), collapse_panels=True)  # fmt: skip
+    ),
+        # Opens on the newest decision (the end of a file's flight, the live one's latest).
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="following"),
+        collapse_panels=True)  # fmt: skip
 
 
 class RecordingWriter:
@@ -180,9 +186,10 @@ class RecordingWriter:
             occ = np.asarray(occupancy, dtype=np.float32)
             rec.log("edge/occupancy", rr.BarChart(occ))
             if window is not None:
-                inside = np.zeros_like(occ)
-                inside[window] = occ[window]
-                rec.log("edge/occupancy_window", rr.BarChart(inside, color=(220, 60, 60)))
+                cols = range(len(occ))[window]
+                rec.log("edge/occupancy_window", rr.BarChart(
+                    [1.0], abscissa=[(cols.start + cols.stop - 1) / 2.0], widths=[len(cols)],
+                    color=WINDOW_COLOUR))  # fmt: skip
         for name, value in (("nav/s", s), ("nav/p", p), ("nav/v", v_m_s),
                             ("nav/yaw_rate", yaw_rate_rad_s), ("latency/e2e_ms", e2e_ms),
                             ("scheduler/bandwidth_mbit_s", bandwidth_mbit_s),

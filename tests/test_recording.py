@@ -26,16 +26,17 @@ WANTED = ("camera", "depth", "occupancy", "scheduler", "vlm", "path")
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> tuple[Path, list[dict]]:
-    """One scheduled flight of 3 sim s (offload with depth on a real trace), recorded; its
-    .rrd and its decision log (the timeline)."""
+    """One scheduled flight of 6 sim s (offload with depth on a real trace), recorded; its
+    .rrd and its decision log (the timeline). Seed 16 at 4 m/s ends a few metres before a
+    wall, so the occupancy grid has something to show (README's screenshot)."""
     pytest.importorskip("rerun")
     out = tmp_path_factory.mktemp("record")
-    code = main(["eval", "flights", "--scheduler", "offload", "--trace", "bw2", "--seeds", "18",
-                 "--difficulty", "mixed", "--speed", "2", "--time-limit", "3", "--workers", "1",
+    code = main(["eval", "flights", "--scheduler", "offload", "--trace", "bw2", "--seeds", "16",
+                 "--difficulty", "mixed", "--speed", "4", "--time-limit", "6", "--workers", "1",
                  "--record", str(out / "rrd"), "--timeline", str(out / "timeline.jsonl")])
     assert code == 0
     files = sorted((out / "rrd").glob("*.rrd"))
-    assert [f.name for f in files] == ["offload-bw2-off-v2-s18.rrd"]
+    assert [f.name for f in files] == ["offload-bw2-off-v4-s16.rrd"]
     timeline = [json.loads(line) for line in (out / "timeline.jsonl").read_text().splitlines()]
     return files[0], timeline
 
@@ -50,13 +51,49 @@ def _rows_per_entity(path: Path) -> dict[str, int]:
     return rows
 
 
+def _bar_charts(path: Path, entity: str) -> list[dict]:
+    """Each BarChart logged at ``entity``, in time order: its values and abscissa/widths."""
+    from rerun.chunk import RrdReader
+
+    out = []
+    for chunk in RrdReader(path).stream().collect().stream():
+        if str(chunk.entity_path).lstrip("/") != entity:
+            continue
+        batch = chunk.to_record_batch()
+        cols = {name.split(":")[-1]: batch.column(name).to_pylist() for name in batch.schema.names}
+        none = [None] * chunk.num_rows
+        rows = zip(cols["flight_time"], cols["values"], cols.get("abscissa", none),
+                   cols.get("widths", none), strict=True)  # fmt: skip
+        for t, values, abscissa, widths in rows:
+            out.append({"t": t, "values": values[0]["buffer"], "abscissa": abscissa,
+                        "widths": widths})  # fmt: skip
+    return sorted(out, key=lambda r: r["t"])
+
+
+def test_the_occupancy_grid_shows_an_obstacle_and_caas_window(recorded):
+    from navcore.caa import CaaParams
+
+    path, _ = recorded
+    grids = _bar_charts(path, "edge/occupancy")
+    windows = _bar_charts(path, "edge/occupancy_window")
+    assert len(grids) == len(windows) > 0
+    assert max(grids[-1]["values"]) >= CaaParams().t_low  # the wall ahead, at the end
+    for grid, window in zip(grids, windows, strict=True):
+        assert window["t"] == grid["t"]
+        assert window["values"] == [1.0]  # one band, the grid's full height
+        (centre,), (width,) = window["abscissa"][0]["buffer"], window["widths"]
+        assert 1 <= width <= CaaParams().drone_width_cols + 1  # ŵ columns, rounded out
+        lo, hi = centre - (width - 1) / 2, centre + (width - 1) / 2  # first and last column
+        assert lo >= 0 and hi < len(grid["values"])
+
+
 def test_the_recording_holds_every_entity_and_one_frame_per_decision(recorded):
     path, timeline = recorded
     rows = _rows_per_entity(path)
     for word in WANTED:
         assert any(word in name for name in rows), (word, sorted(rows))
     flown = [d for d in timeline if d["action"] != "vlm-session"]
-    assert len(flown) >= 20  # 3 s at up to 10 Hz
+    assert len(flown) >= 40  # 6 s at up to 10 Hz
     for entity in ("camera/gray", "edge/depth", "nav/s", "nav/v", "latency/e2e_ms",
                    "scheduler/action", "world/drone"):
         assert rows[entity] == len(flown), entity
