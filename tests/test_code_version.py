@@ -20,7 +20,8 @@ def test_a_flights_files_are_its_import_closure_and_the_data_beside_it():
                    "edge/weights/standin_depth.pt"):  # fmt: skip
         assert needed in files, needed
     for not_flown in ("companion/settings.py", "edge/server.py", "codrone/paper_eval/report.py",
-                      "codrone/cli.py"):  # fmt: skip
+                      "codrone/cli.py", "codrone/paper_eval/recording.py",
+                      "codrone/record/sim.py", "companion/recording.py"):  # fmt: skip
         assert not_flown not in files, not_flown
     assert not any(f.endswith((".md", ".png")) for f in files)
 

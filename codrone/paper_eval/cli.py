@@ -4,6 +4,11 @@ codrone eval paper --quick                    # CI: two short flights and the re
 codrone eval paper --workers 2                # the full grid of config/paper-eval.toml
 codrone eval paper --ray local                # the same flights as tasks of a local Ray
 codrone eval paper --ray ray://head:10001     # ... or of a Ray cluster
+codrone eval paper --list-flights             # the store's flights and their keys
+codrone eval paper --record-flight KEY        # fly one stored flight again, recorded (.rrd)
+
+After flying, the case study is recorded too (OUT/<case study>.rrd, once per code
+version; the viewer extra; ``--no-record`` skips it).
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import dataclasses
 import logging
 import shlex
 from pathlib import Path
+from typing import Any
 
 from codrone.paper_eval.config import GridConfig, PaperConfig
 
@@ -28,7 +34,15 @@ def add_paper_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="grid config (default config/paper-eval.toml)")
     p.add_argument("--store", default=None, help="result store (default OUT/flights.jsonl)")
     p.add_argument("--limit", type=int, default=None, help="fly at most N pending flights")
-    p.add_argument("--report-only", action="store_true", help="fly nothing; report the store")
+    only = p.add_mutually_exclusive_group()
+    only.add_argument("--report-only", action="store_true", help="fly nothing; report the store")
+    only.add_argument("--list-flights", action="store_true",
+                      help="print the store's flights with their keys; fly nothing")  # fmt: skip
+    only.add_argument("--record-flight", default=None, metavar="KEY",
+                      help="fly the store's flight KEY again with a Rerun recording, next to "
+                           "the report (the viewer extra); fly nothing else")  # fmt: skip
+    p.add_argument("--no-record", action="store_true",
+                   help="do not record the case study after flying")  # fmt: skip
     p.add_argument("--spot-check", action="store_true",
                    help="also fly [spot_check] through the real-time SITL stack")  # fmt: skip
     p.add_argument("--worlds", nargs="+", default=None, help="override the grid's worlds")
@@ -84,6 +98,8 @@ def run_paper_cli(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out or ("out/paper-eval-quick" if args.quick else "out/paper-eval"))
     store = ResultStore(args.store or out / "flights.jsonl")
+    if args.list_flights or args.record_flight is not None:
+        return _one_flight(args, store, out)
     grid = cfg.quick if args.quick else cfg.grid
     try:
         grid = _override(grid, args, cfg)
@@ -112,6 +128,8 @@ def run_paper_cli(args: argparse.Namespace) -> int:
             f"{summary.planned} flights planned: {summary.already_stored} already stored, "
             f"{summary.flown} flown, {len(summary.failed)} failed, {summary.wall_s:.0f} s"
         )
+    if case is not None and not args.report_only and not args.no_record:
+        _record_case_study(case, store, out)
     if args.spot_check:
         from codrone.paper_eval.realtime import run_spot_check
 
@@ -124,3 +142,64 @@ def run_paper_cli(args: argparse.Namespace) -> int:
     path = write_report(inputs, store, out)
     print(f"report written to {path}")
     return 1 if run_info.get("failed") else 0
+
+
+def _one_flight(args: argparse.Namespace, store: Any, out: Path) -> int:
+    """``--list-flights`` or ``--record-flight KEY``: one look at the store, no grid."""
+    from codrone.paper_eval import recording
+    from codrone.paper_eval.store import code_version
+    from companion.recording import require_rerun
+
+    if args.list_flights:
+        lines = recording.list_flights(store, code_version())
+        print(f"{len(lines)} flights in {store.path} (* this checkout's code version):")
+        print("\n".join(lines))
+        return 0
+    require_rerun()  # without the viewer extra: refused before anything is flown
+    try:
+        record = recording.find_flight(store, args.record_flight)
+    except recording.FlightNotFound as exc:
+        log.error("%s", exc)
+        return 2
+    return 0 if _record(record, out, "flight") else 1
+
+
+def _record(record: dict[str, Any], out: Path, what: str) -> bool:
+    """Fly ``record`` again with a recording; print where it went and whether it is the
+    stored flight. False when the re-flown flight differs from the stored one."""
+    from codrone.paper_eval import recording
+    from codrone.paper_eval.store import code_version
+
+    path = recording.recording_path(out, record)
+    if record.get("code_version") != code_version():
+        log.warning("flight %s was flown by code version %s, this checkout is %s: the "
+                    "recording is of its spec flown by this code", record["key"],
+                    record.get("code_version"), code_version())  # fmt: skip
+    print(f"recording {what} {record['key']}: {recording.describe(record['spec'])}")
+    flown = recording.record_flight(record, path)
+    diffs = recording.compare(record["result"], flown)
+    if diffs:
+        log.warning("the re-flown flight differs from the stored one: %s", "; ".join(diffs))
+    else:
+        print(f"re-flown as stored: {flown['end_reason']} after {flown['distance_m']:.1f} m, "
+              f"{flown['decisions']} decisions")  # fmt: skip
+    print(f"recording written to {path} (open it: codrone view {shlex.quote(str(path))})")
+    return not diffs or record.get("code_version") != code_version()
+
+
+def _record_case_study(case: Any, store: Any, out: Path) -> None:
+    """Record the stored case-study flight once per code version (its key names the
+    file); skipped, with a note, without the viewer extra."""
+    from codrone.paper_eval import recording
+    from codrone.paper_eval.grid import flight_key
+    from codrone.paper_eval.store import code_version
+    from companion.recording import RecordingUnavailable, require_rerun
+
+    try:
+        record = recording.find_flight(store, flight_key(case, code_version()))
+        require_rerun()
+    except (recording.FlightNotFound, RecordingUnavailable) as exc:
+        log.info("case study not recorded: %s", exc)
+        return
+    if not recording.recording_path(out, record).exists():
+        _record(record, out, "the case study")

@@ -14,18 +14,38 @@ It returns the flight record as a dict with every field the record has, plus
 ``policy_compute_ms`` (wall ms on this machine per decision: the policy's — or the
 scheduled pipeline's — compute, not an end-to-end latency) and, for the case study, the
 per-decision ``timeline``.
+
+``flyers`` replaces the two flying functions with ones of the same signatures (a
+recording's: :mod:`codrone.paper_eval.recording`), so a recorded flight is built exactly
+as the stored one was. Nothing here imports the recorder: its code is not part of the
+code version, and editing it re-flies nothing.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 from codrone.paper_eval.capabilities import SCHEDULED_KEYWORDS, build_options
 from codrone.paper_eval.grid import FlightSpec
 from navcore.decision import NavDecision
 from navcore.frame import CameraFrame
+
+
+class Flyers(NamedTuple):
+    """What flies a spec: ``plain`` as :func:`codrone.sim.flight.fly`, ``scheduled`` as
+    :func:`codrone.sim.flight.fly_scheduled` (same arguments, a FlightRecord back)."""
+
+    plain: Callable[..., Any]
+    scheduled: Callable[..., Any]
+
+
+def default_flyers() -> Flyers:
+    from codrone.sim.flight import fly, fly_scheduled
+
+    return Flyers(fly, fly_scheduled)
 
 
 class TimedPolicy:
@@ -112,8 +132,8 @@ def timeline_rows(timeline: list[Any]) -> list[dict[str, Any]]:
     return rows
 
 
-def _fly_scheduled(spec: FlightSpec, world: Any, control: Any) -> dict[str, Any]:
-    from codrone.sim.flight import fly_scheduled
+def _fly_scheduled(spec: FlightSpec, world: Any, control: Any,
+                   fly_scheduled: Callable[..., Any]) -> dict[str, Any]:  # fmt: skip
     from codrone.sim.latency_files import (
         DEFAULT_EDGE,
         DEFAULT_ONBOARD,
@@ -165,25 +185,25 @@ def _fly_scheduled(spec: FlightSpec, world: Any, control: Any) -> dict[str, Any]
     return result
 
 
-def fly_spec(spec_dict: dict[str, Any]) -> dict[str, Any]:
+def fly_spec(spec_dict: dict[str, Any], flyers: Flyers | None = None) -> dict[str, Any]:
     """Fly one spec (as a dict, so it pickles plainly); return its result dict."""
     import torch
 
     torch.set_num_threads(1)  # one flight per core: no thread oversubscription
-    from codrone.sim.flight import fly
     from navcore.caa import ControlParams
     from sitl_bridge.world import generate_world
 
     spec = FlightSpec.from_dict(spec_dict)
     world = generate_world(spec.seed, spec.world)
     control = ControlParams(v_max_m_s=spec.speed_m_s)
+    flyers = flyers or default_flyers()
     start = time.perf_counter()
     if "scheduler" in spec.fly_keywords():
-        result = _fly_scheduled(spec, world, control)
+        result = _fly_scheduled(spec, world, control, flyers.scheduled)
         result["wall_s"] = time.perf_counter() - start
         return result
     policy = TimedPolicy(_policy(spec, world), spec.timeline)
-    record = fly(world, policy, control, time_limit_s=spec.time_limit_s,
+    record = flyers.plain(world, policy, control, time_limit_s=spec.time_limit_s,
                  decision_hz=spec.decision_hz, **build_options(spec.fly_keywords()))  # fmt: skip
     result = dict(record.to_dict())
     result["policy_compute_ms"] = _stats(policy.compute_ms)

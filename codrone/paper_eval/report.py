@@ -127,6 +127,18 @@ def _method_order(cfg: PaperConfig, grid: GridConfig) -> list[str]:
     return list(grid.methods)
 
 
+def _case_recording(out: Path, rec: dict[str, Any]) -> str:
+    """The report's line on the case study's Rerun recording (codrone.paper_eval.recording)."""
+    from codrone.paper_eval.recording import recording_path
+
+    path = recording_path(out, rec)
+    if path.exists():
+        return (f"Recording of this flight (camera, depth, occupancy, decisions): `{path.name}`; "
+                f"open it with `codrone view {path}`.")  # fmt: skip
+    return (f"Not recorded yet: `codrone eval paper --out {out} --record-flight {rec['key']}` "
+            "flies it again with a recording (the viewer extra).")  # fmt: skip
+
+
 def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
     """Write ``report.md`` and its figures into ``out``; return the report's path."""
     cfg, grid = inputs.cfg, inputs.grid
@@ -315,6 +327,7 @@ def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
         absent = [k for k, _ in plots.TIMELINE_PANELS if k not in fields]
         if fields and absent:
             w.p(f"Panels the record does not carry (so not drawn): {', '.join(absent)}.")
+        w.p(_case_recording(out, rec))
     else:
         w.fig("case_study.png", False, "no case-study flight is stored")
 

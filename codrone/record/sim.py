@@ -131,3 +131,24 @@ def fly_recorded(path: str | Path, world, scheduler: Scheduler | None, pipeline,
         if scheduler is not None:
             policy_name = "navnet" if pipeline.nav_colour == "gray" else "navnet-rgb"
         return flight.record(policy_name, scheduler.name if scheduler else "", trace)
+
+
+def fly_policy_recorded(path: str | Path, world, policy, control, time_limit_s: float = 300.0,
+                        decision_hz: float = 10.0, decision_latency_s: float = 0.0,
+                        vlm: Any = None, **kwargs: Any) -> FlightRecord:  # fmt: skip
+    """:func:`codrone.sim.flight.fly` (same arguments after ``path``) with a recording at
+    ``path``: a plain ``policy`` onboard, ``vlm`` a module or its mode by name."""
+    from codrone.sim.pipeline import PolicyPipeline
+    from codrone.sim.vlm import sim_vlm_named
+
+    if decision_latency_s < 0.0:
+        raise ValueError("decision_latency_s must be >= 0")
+    owned = sim_vlm_named(vlm, world) if isinstance(vlm, str) else None
+    try:
+        return fly_recorded(path, world, None, PolicyPipeline(policy, decision_latency_s),
+                            control, time_limit_s, policy_name=policy.name,
+                            decision_hz=decision_hz, observe=getattr(policy, "observe", None),
+                            vlm=owned if isinstance(vlm, str) else vlm, **kwargs)  # fmt: skip
+    finally:
+        if owned is not None:
+            owned.close()

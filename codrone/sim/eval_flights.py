@@ -196,14 +196,12 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
     vlm = _sim_vlm(job["vlm"], world, job["seed"], job["vlm_options"])
     try:
         if job.get("record"):
-            from codrone.record.sim import fly_recorded
-            from codrone.sim.pipeline import PolicyPipeline
+            from codrone.record.sim import fly_policy_recorded
 
-            record = fly_recorded(_record_path(job), world, None,
-                                  PolicyPipeline(policy, job["latency_ms"] / 1e3), control,
-                                  job["time_limit"], policy_name=policy.name, vlm=vlm,
-                                  observe=getattr(policy, "observe", None),
-                                  caa_mode=job.get("caa", "paper"))  # fmt: skip
+            record = fly_policy_recorded(_record_path(job), world, policy, control,
+                                         time_limit_s=job["time_limit"],
+                                         decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm,
+                                         caa_mode=job.get("caa", "paper"))  # fmt: skip
         else:
             record = fly(world, policy, control, time_limit_s=job["time_limit"],
                          decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm,
