@@ -14,12 +14,17 @@ else the prompt's "about 2 m"), one call a reply, in order:
    side where the road was in the last image that showed it; else left), 60° a call;
 3. the road runs more than ``heading_tol_deg`` off the nose: turn along it;
 4. passing an obstacle (an earlier image showed the centre blocked, the drone has moved
-   sideways since and not yet flown past it): fly forward while the centre is free;
+   sideways since): one forward move (``max_passes``, ≤ ``max_step_m``) while the centre
+   is free, to bring the drone beside it; then the way ahead is the navigation
+   network's. Each round costs a model answer (2.5 s in the demo), so the pilot does
+   not fly the whole pass itself;
 5. the centre blocked within ``look_ahead_m``: move sideways to the nearest lane seen free
    from where it enters the view to beyond the obstacle (``pass_depth_m``) and inside the
    road; none seen and the obstacle near: back off once; else hand back;
-6. near the road's edge or beyond it: move back towards its middle;
-7. a last turn above ``fine_heading_deg``;
+6. near the road's edge or beyond it: move back towards its middle (never back towards an
+   obstacle a side step went round: that would undo it, outside the camera's view);
+7. a last turn above ``fine_heading_deg`` (by default the same as ``heading_tol_deg``: no
+   last turn; within it the navigation network steers the last degrees);
 8. otherwise no call (the done text): the drone is over the road, facing along it, with
    the way ahead clear.
 
@@ -48,16 +53,17 @@ class PerceptionParams:
 
     nominal_altitude_m: float = 2.0  # the prompt's cruise altitude, until a position says
     heading_tol_deg: float = 20.0
-    fine_heading_deg: float = 8.0
+    fine_heading_deg: float = 20.0  # = heading_tol_deg: no last turn (NavNet steers it)
     look_ahead_m: float = 6.0  # farther obstacles are the navigation network's to handle
     clearance_m: float = 0.75  # drone half width + margin, each side of a lane
     pass_depth_m: float = 3.0  # a lane must be free this far beyond the blocking obstacle
     pass_margin_m: float = 1.0  # fly this far beyond the obstacle's far side
+    max_passes: int = 1  # forward moves past an obstacle after a side step
     edge_margin_m: float = 0.9  # lanes stay this far inside the road's edges
     search_turn_deg: float = 60.0
     back_off_m: float = 2.0
     max_step_m: float = 3.0
-    overshoot_m: float = 0.3  # moves end within this of their target
+    overshoot_m: float = 0.4  # moves end up to the executor's 0.3-0.35 m short
     max_calls: int = 8
 
 
@@ -208,7 +214,10 @@ class PerceptionPilot:
         if scene.lane_free(0.0, q.look_ahead_m, q.clearance_m) is False:
             return self._side_step(scene, backed)
         half = (scene.road_width_m or 7.0) / 2.0
-        if abs(scene.road_centre_m) > half - q.edge_margin_m / 2.0:
+        # Never back towards an obstacle a side step went round: that move would undo it,
+        # sideways, where the front camera cannot see (the step chose a lane on the road).
+        undoes = _sign(scene.road_centre_m) == -self._went_round(earlier)
+        if abs(scene.road_centre_m) > half - q.edge_margin_m / 2.0 and not undoes:
             # At the edge or off the road: back onto it, a lane's width in from the edge.
             off = scene.road_centre_m
             step = max(abs(off) - (half - 2.0 * q.edge_margin_m), 1.0)
@@ -232,6 +241,19 @@ class PerceptionPilot:
         return PilotMove(name, {"degrees": q.search_turn_deg},
                          "No road in view: turning to look for it.")  # fmt: skip
 
+    def _went_round(self, earlier: list[tuple[Scene | None, list[PastCall]]]) -> int:
+        """+1 / -1: the session's last sideways move went right / left round a blocked
+        centre; 0: it had none, or its last sideways move was not round an obstacle."""
+        q = self.params
+        for seen, own in reversed(earlier):
+            sides = [c for c in own if c.name in ("move_left", "move_right") and _applied(c)]
+            if not sides:
+                continue
+            if seen is None or seen.lane_free(0.0, q.look_ahead_m, q.clearance_m) is not False:
+                return 0
+            return 1 if sides[-1].name == "move_right" else -1
+        return 0
+
     def _passing(self, scene: Scene, earlier: list[tuple[Scene | None, list[PastCall]]]
                  ) -> PilotMove | None:  # fmt: skip
         """Flying past an obstacle a sideways move went round, while the centre is free."""
@@ -243,6 +265,8 @@ class PerceptionPilot:
             if seen is None or seen.lane_free(0.0, q.look_ahead_m, q.clearance_m) is not False:
                 return None  # the last sideways move was not to go round an obstacle
             after = [c for _, cs in earlier[i:] for c in cs if _applied(c)]
+            if sum(c.name == "move_forward" for c in after) >= q.max_passes:
+                return None
             flown = sum(_value(c) for c in after if c.name == "move_forward")
             flown -= sum(_value(c) for c in after if c.name == "move_backward")
             need = _centre_block_m(seen, q) + q.pass_depth_m + q.pass_margin_m - flown
@@ -270,8 +294,8 @@ class PerceptionPilot:
         reach = block + q.pass_depth_m
         lane = next((y for y in lanes if scene.lane_free(y, reach, q.clearance_m)), None)
         if lane is not None:
-            # Moves end up to the executor's tolerance short: aim that much beyond the lane
-            # when the lane is free there too.
+            # Moves end up to the executor's tolerance short: aim beyond the lane by more
+            # than that when the lane is free there too, so that one step is enough.
             past = lane + q.overshoot_m * (1 if lane > 0 else -1)
             step = abs(past) if scene.lane_free(past, reach, q.clearance_m) else abs(lane)
             return _side(lane, step, q.max_step_m,
@@ -295,6 +319,10 @@ def _turned(calls: list[PastCall]) -> float:
     sign = {"turn_right": 1.0, "turn_left": -1.0}
     return sum(sign[c.name] * min(_value(c), 180.0) for c in calls
                if c.name in sign and _applied(c))  # fmt: skip
+
+
+def _sign(x: float) -> int:
+    return (x > 0) - (x < 0)
 
 
 def _turn(err_deg: float, why: str) -> PilotMove:

@@ -33,6 +33,7 @@ from sitl_bridge.road import Road
 from sitl_bridge.sim import SimCore
 from sitl_bridge.vehicle import VehicleState
 from sitl_bridge.world import generate_world
+from tests.world_probe import clear_ahead_m
 
 SEED, MIX = 6000, "verge"
 DEAD_END_M = 183.1  # the first wall of this world's first dead end; the gap is on the left
@@ -163,12 +164,14 @@ def test_a_session_takes_the_drone_round_a_dead_end_in_a_few_calls() -> None:
         brain = StandinBrain(PerceptionPilot(), StandinErrors())
         endpoint = StandinEndpoint(brain, StandinLatency(2.5, 0.0), ex.wait)
         report = asyncio.run(VlmSession(ex, endpoint, sink=lambda r: None).run("stalled"))
-        end = road.project(sim.vehicle.state.position_ned[0], -sim.vehicle.state.position_ned[1])
+        pos, yaw_deg = sim.vehicle.state.position_ned, math.degrees(sim.vehicle.state.yaw_rad)
+        end = road.project(pos[0], -pos[1])
         assert sim.end_reason is None  # no collision on the way
-    assert report.outcome == "done" and report.rounds <= 6 and report.rejected == 0
-    assert end.s_m > DEAD_END_M + 3.0  # past both walls of the cluster
-    assert -3.3 < end.lateral_m < -1.2  # through the gap on the left, still on the road
-    assert report.duration_s < 30.0
+    assert report.outcome == "done" and report.rounds <= 4 and report.rejected == 0
+    assert end.s_m > DEAD_END_M  # beside the first wall, past its face
+    assert -3.3 < end.lateral_m < -1.2  # in the gap on the left, still on the road
+    assert clear_ahead_m(world, pos[0], pos[1], yaw_deg, 0.5) > 6.0  # the way on is free
+    assert report.duration_s < 15.0
 
 
 async def test_the_endpoint_over_http_answers_from_the_image_and_names_its_pilot() -> None:
