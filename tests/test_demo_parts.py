@@ -13,7 +13,14 @@ import numpy as np
 import pytest
 
 from codrone.demo.parts import Part, PartFailed
-from codrone.demo.report import parse_action, read_jsonl, summarise, vlm_positions, vlm_spans
+from codrone.demo.report import (
+    format_summary,
+    parse_action,
+    read_jsonl,
+    summarise,
+    vlm_positions,
+    vlm_spans,
+)
 from codrone.demo.timeline import _series, plot_timeline
 
 # A leader that ignores SIGINT and starts a child of its own that ignores it too: only the
@@ -101,7 +108,9 @@ CALLS = [
     {"t_s": 6.0, "session": 1, "event": "proposed", "name": "move_left"},
     {"t_s": 6.0, "session": 1, "event": "rejected", "name": "move_left", "reason": "geofence"},
     {"t_s": 7.0, "session": 1, "event": "proposed", "name": "move_right"},
+    {"t_s": 7.0, "session": 1, "event": "reply", "calls": 1, "latency_s": 1.0},
     {"t_s": 7.0, "session": 1, "event": "applied", "name": "move_right"},
+    {"t_s": 9.0, "session": 1, "event": "result", "result": '{"status": "done", "seconds": 2.0}'},
     {"t_s": 9.5, "session": 1, "event": "session_end", "outcome": "done", "duration_s": 4.5},
     {"t_s": 20.0, "session": 2, "event": "session_start", "trigger": "collision_swing",
      "pose": {"north_m": 50.0, "east_m": 2.0}},
@@ -125,6 +134,13 @@ def test_the_summary_has_a_section_per_part_that_ran():
     assert full["vlm"]["governor_rejections"] == 1 and full["vlm"]["applied"] == 1
     assert full["vlm"]["outcomes"] == {"done": 1}
     assert full["vlm"]["triggers"] == {"stalled": 1, "collision_swing": 1}
+    first, second = full["vlm"]["per_session"]
+    assert first == {"session": 1, "trigger": "stalled", "outcome": "done", "duration_s": 4.5,
+                     "calls": 2, "rounds": 1, "model_wait_s": 1.0, "flying_s": 2.0}  # fmt: skip
+    assert second["duration_s"] is None and second["outcome"] is None  # cut short
+    text = format_summary(full)
+    assert "session 1 (stalled): 4.5 s, 2 calls in 1 model rounds (1.0 s waiting" in text
+    assert "session 2 (collision_swing): did not end" in text
     json.dumps(full)  # what summary.json gets
 
 

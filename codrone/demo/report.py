@@ -83,6 +83,48 @@ def edge_section(decisions: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def _seconds(result: Any) -> float:
+    """A primitive's flown time from its tool result (0 when it has none)."""
+    try:
+        d = json.loads(result) if isinstance(result, str) else None
+    except ValueError:
+        return 0.0
+    s = d.get("seconds") if isinstance(d, dict) else None
+    return float(s) if isinstance(s, int | float) and not isinstance(s, bool) else 0.0
+
+
+def vlm_sessions(calls: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each session in order, and where its time went: ``model_wait_s`` (the replies'
+    latencies), ``flying_s`` (the primitives' flown time, from their results); the rest is
+    the executor's own work (hold, capture, telemetry). ``duration_s`` is None for a
+    session that never ended in the log (the companion stopped first)."""
+    sessions: dict[Any, dict[str, Any]] = {}
+    for r in calls:
+        sid = r.get("session")
+        if r.get("event") == "session_start":
+            sessions[sid] = {"session": sid, "trigger": r.get("trigger"), "outcome": None,
+                             "duration_s": None, "calls": 0, "rounds": 0,
+                             "model_wait_s": 0.0, "flying_s": 0.0}  # fmt: skip
+            continue
+        s = sessions.get(sid)
+        if s is None:
+            continue
+        event = r.get("event")
+        if event == "proposed":
+            s["calls"] += 1
+        elif event == "reply":
+            s["rounds"] += 1
+            s["model_wait_s"] += float(r.get("latency_s") or 0.0)
+        elif event == "result":
+            s["flying_s"] += _seconds(r.get("result"))
+        elif event == "session_end":
+            s["outcome"] = r.get("outcome")
+            s["duration_s"] = r.get("duration_s")
+    for s in sessions.values():
+        s["model_wait_s"], s["flying_s"] = round(s["model_wait_s"], 2), round(s["flying_s"], 2)
+    return list(sessions.values())
+
+
 def vlm_section(calls: list[dict[str, Any]]) -> dict[str, Any]:
     events = Counter(r.get("event") for r in calls)
     ends = [r for r in calls if r.get("event") == "session_end"]
@@ -95,6 +137,7 @@ def vlm_section(calls: list[dict[str, Any]]) -> dict[str, Any]:
         "triggers": dict(Counter(str(r.get("trigger")) for r in starts)),
         "outcomes": dict(Counter(str(r.get("outcome")) for r in ends)),
         "seconds_in_sessions": round(sum(float(r.get("duration_s") or 0.0) for r in ends), 2),
+        "per_session": vlm_sessions(calls),
     }
 
 
@@ -175,6 +218,13 @@ def format_summary(summary: dict[str, Any]) -> str:
             f"  VLM stand-in: {v['sessions']} sessions {v['triggers'] or ''}, {v['calls']} calls, "
             f"{v['governor_rejections']} rejected by the governor, outcomes {v['outcomes'] or '-'}"
         )
+        for s in v.get("per_session", []):
+            took = "did not end" if s["duration_s"] is None else f"{s['duration_s']:.1f} s"
+            lines.append(
+                f"    session {s['session']} ({s['trigger']}): {took}, {s['calls']} calls in "
+                f"{s['rounds']} model rounds ({s['model_wait_s']:.1f} s waiting for the model, "
+                f"{s['flying_s']:.1f} s flying them), {s['outcome'] or 'no end logged'}"
+            )
     return "\n".join(lines)
 
 

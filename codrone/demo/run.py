@@ -59,6 +59,8 @@ STANDIN_DEPTH = "standin"  # stand-in for Depth Anything V2 (docs/edge.md)
 # norway_bus_11 (HSDPA, shipped in navcore/data/traces): high mean, high fluctuation, so
 # the scheduler has swings of bandwidth to answer (docs/scheduler.md).
 DEFAULT_TRACE = "bw2"
+# The VLM stand-in's modelled answer time (s) and its jitter, a share of it (± uniform).
+DEFAULT_VLM_LATENCY_S, VLM_JITTER_SHARE = 2.5, 0.2
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -97,7 +99,8 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> None:
         f"(default {DEFAULT_TRACE})",
     )  # fmt: skip
     p.add_argument("--rtt-ms", type=float, default=40.0, help="edge link round trip, ms")
-    p.add_argument("--vlm-latency", type=float, default=2.5, help="VLM stand-in answer time, s")
+    p.add_argument("--vlm-latency", type=float, default=DEFAULT_VLM_LATENCY_S,
+                   help="VLM stand-in answer time, s")  # fmt: skip
     p.add_argument(
         "--companion-duration",
         type=float,
@@ -213,11 +216,12 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
     vlm = None
     if use_vlm:
         vlm_port = free_port(socket.SOCK_STREAM)
+        latency = float(getattr(args, "vlm_latency", DEFAULT_VLM_LATENCY_S))
         vlm = Part("VLM stand-in", [
             "vlm-standin", "--pilot", "perception", "--seed", str(args.seed),
             "--difficulty", args.difficulty,
-            "--port", str(vlm_port), "--latency", str(getattr(args, "vlm_latency", 2.5)),
-            "--jitter", str(0.2 * getattr(args, "vlm_latency", 2.5)), *world],
+            "--port", str(vlm_port), "--latency", str(latency),
+            "--jitter", str(VLM_JITTER_SHARE * latency), *world],
             out / "vlm.log", ready=http_ok(f"http://127.0.0.1:{vlm_port}/health"))  # fmt: skip
         (out / "vlm.toml").write_text("[vlm]\n" + _toml({
             "base_url": f"http://127.0.0.1:{vlm_port}/v1", "model": "codrone-vlm-standin",
