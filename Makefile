@@ -27,8 +27,9 @@ lint: $(STAMP)
 	$(BIN)/mypy --strict navcore runtime_kit camera_wire
 	$(BIN)/mypy companion edge cloud_tools
 
+# One worker per core: most of the time goes to real-time SITL flights that wait on the clock.
 test: $(STAMP) lint
-	$(BIN)/python -m pytest -q -p no:cacheprovider
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n auto --dist worksteal
 
 # Flake hunt: the slow and real-time tests STRESS_ROUNDS times beside a seeded CPU hog on
 # one core, then a table of failures per test. STRESS_ARGS: other pytest arguments.
