@@ -11,7 +11,14 @@ import pytest
 from codrone.cli import main
 from codrone.paper_eval import capabilities
 from codrone.paper_eval.capabilities import Capabilities
-from codrone.paper_eval.claims import FAILS, HOLDS, NOT_MEASURED, evaluate_claims, load_claims
+from codrone.paper_eval.claims import (
+    FAILS,
+    HOLDS,
+    NOT_MEASURED,
+    WEAKER,
+    evaluate_claims,
+    load_claims,
+)
 from codrone.paper_eval.config import DEFAULT_CONFIG, ConfigError, load_config, parse_config
 from codrone.paper_eval.grid import FlightSpec, case_study_spec, expand, flight_key
 from codrone.paper_eval.realtime import agree, run_spot_check, spot_check_specs
@@ -296,8 +303,14 @@ def test_claims_compare_cells_and_say_not_measured_when_a_method_is_missing():
     out = {c.id: c for c in evaluate_claims(claims, df, ("bw1",), 1.5, None, {"codrone": "x"})}
     assert out["offload-depth-all"].verdict == FAILS
     assert out["offload-depth-all"].ours == pytest.approx(4 / 6)  # max and mean lost at 2 m/s
-    assert out["offload-depth-gain"].verdict == HOLDS
+    # +10 m where the paper has +80 m: the direction holds, the magnitude does not.
+    assert out["offload-depth-gain"].verdict == WEAKER
     assert out["offload-depth-gain"].ours == pytest.approx(10.0)
+    assert "0.12× the paper's" in out["offload-depth-gain"].detail
+    df.loc[(df["method"] == "offload") & (df["speed_m_s"] == 1.0), "distance_m"] += 40.0
+    out = {c.id: c for c in evaluate_claims(claims, df, ("bw1",), 1.5, None, {"codrone": "x"})}
+    assert out["offload-depth-gain"].verdict == HOLDS  # +50 m: 0.62× the paper's
+    assert out["offload-depth-gain"].ours == pytest.approx(50.0)
     assert out["vlm-bw-qon"].verdict == NOT_MEASURED
 
 
@@ -383,3 +396,30 @@ def test_vlm_pilot_picks_the_stand_ins_pilot(monkeypatch):
                      (*base, ("vlm_pilot", "oracle")))  # fmt: skip
     with pytest.raises(ValueError, match="vlm_pilot must be one of"):
         fly_spec(bad.to_dict())
+
+
+def test_a_stored_claims_table_is_judged_again_by_the_gain_rule(tmp_path, capsys):
+    import subprocess
+    import sys
+
+    from codrone.paper_eval.claims import rejudge
+
+    stored = [
+        {"id": "vlm-bw-qon", "paper": 3.0, "unit": "QoN points (%)", "ours": 0.24,
+         "verdict": HOLDS},
+        {"id": "vs-adadrone-mean", "paper": 86.0, "unit": "m", "ours": 103.0, "verdict": HOLDS},
+        {"id": "offload-depth-gain", "paper": 80.0, "unit": "m", "ours": -5.0, "verdict": FAILS},
+        {"id": "nav-macs", "paper": 0.333, "unit": "MACs", "ours": 0.72, "verdict": FAILS},
+    ]  # fmt: skip
+    now = {r["id"]: r["verdict_now"] for r in rejudge(stored, load_claims())}
+    assert now == {"vlm-bw-qon": WEAKER, "vs-adadrone-mean": HOLDS,
+                   "offload-depth-gain": FAILS, "nav-macs": FAILS}  # fmt: skip
+    path = tmp_path / "claims.json"
+    path.write_text(json.dumps(stored))
+    tool = [sys.executable, "tools/rejudge_claims.py"]
+    done = subprocess.run([*tool, str(path)], capture_output=True, text=True, check=True)
+    assert "| vlm-bw-qon | 3 QoN points (%) | 0.24 | holds | **weaker than the paper** |" in (
+        done.stdout)
+    path.write_text("{not json")
+    bad = subprocess.run([*tool, str(path)], capture_output=True, text=True)
+    assert bad.returncode == 2 and "not a claims table" in bad.stderr

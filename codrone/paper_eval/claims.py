@@ -19,6 +19,11 @@ from codrone.paper_eval.metrics import aggregate, by_trace
 
 DEFAULT_CLAIMS = Path(__file__).resolve().parents[2] / "config" / "paper-claims.toml"
 HOLDS, FAILS, NOT_MEASURED = "holds", "does not hold", "not measured"
+WEAKER = "weaker than the paper"
+# A gain claim ("up to N m") holds only when our gain reaches this share of the paper's N:
+# a gain in the paper's direction but smaller is "weaker than the paper", with the ratio.
+# Without it "QoN differs by up to 3 %" would hold with 0.24 points.
+GAIN_SHARE_OF_PAPER = 0.5
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,31 @@ def _test(value: float, holds: dict[str, float]) -> bool:
     if "at_most" in holds:
         ok &= value <= holds["at_most"] + 1e-9
     return ok
+
+
+def judge_gain(verdict: str, ours: float, paper: float) -> tuple[str, str]:
+    """A gain claim's verdict under :data:`GAIN_SHARE_OF_PAPER`, from its direction test's
+    verdict, and the ratio to the paper's gain as text."""
+    if paper <= 0.0:
+        return verdict, ""
+    ratio = ours / paper
+    if verdict == HOLDS and ratio < GAIN_SHARE_OF_PAPER:
+        verdict = WEAKER
+    return verdict, f"{ratio:.2f}× the paper's"
+
+
+def rejudge(stored: list[dict[str, Any]], claims: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A report's stored ``claims.json`` judged again by today's rule (for a grid whose code
+    version is gone, so its report cannot be drawn again): each row gains ``verdict_now``."""
+    measure = {c["id"]: c["measure"] for c in claims}
+    out = []
+    for row in stored:
+        now = row["verdict"]
+        if measure.get(row["id"]) == "max_gain" and row.get("ours") is not None:
+            direction = FAILS if row["verdict"] == FAILS else HOLDS
+            now, _ = judge_gain(direction, float(row["ours"]), float(row["paper"]))
+        out.append({**row, "verdict_now": now})
+    return out
 
 
 def _cells(df: pd.DataFrame, metric: str, stat: str, by: str,
@@ -163,6 +193,9 @@ def evaluate_claims(
                                    None, NOT_MEASURED, why))  # fmt: skip
             continue
         verdict = HOLDS if _test(value, c["holds"]) else FAILS
+        if c["measure"] == "max_gain":
+            verdict, share = judge_gain(verdict, value, float(c["paper"]))
+            detail = f"{detail}; {share}" if detail else share
         out.append(ClaimResult(c["id"], c["figure"], c["text"], float(c["paper"]), c["unit"],
                                value, verdict, detail))  # fmt: skip
     return out

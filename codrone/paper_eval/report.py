@@ -370,8 +370,9 @@ def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
     w.p(
         "Tally: " + ", ".join(f"{k} {v}" for k, v in counts.items()) + ". A share of 1.0 means "
         "the comparison went the paper's way in every (world, speed or trace, statistic) cell; "
-        "a gain claim holds when ours is positive — the paper's magnitude is beside it, but "
-        "our worlds are not the paper's AirSim coastline. The tests are in "
+        "a gain claim holds when ours reaches at least half the paper's magnitude, and is "
+        "\"weaker than the paper\" when it is positive but smaller (the ratio is in its "
+        "detail) — our worlds are not the paper's AirSim coastline. The tests are in "
         "`config/paper-claims.toml`. The by-trace claims are measured at "
         f"{cfg.bandwidth_speed_m_s:g} m/s (`[report].bandwidth_speed_m_s`; the paper's text "
         "says 1.5 m/s)."
