@@ -43,7 +43,8 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 # Through the module: the paper's functions stay the one place Algorithm 2 lives.
 from navcore import caa as paper
-from navcore.caa import CaaParams, ControlParams, ControlState, occupancy_window, window_risk
+from navcore.caa import CaaParams, ControlParams, ControlState, window_risk
+from navcore.closing import ClosingParams, Pose, advance, body_points, react, to_world
 from navcore.degage import DegageParams, focal_px
 
 Mode = Literal["paper", "steer"]
@@ -74,6 +75,7 @@ class SteerParams:
     brake_m_s2: float = 3.0  # under the vehicle's 4 m/s² (MPC_ACC_HOR)
     reaction_s: float = 0.3  # a decision period plus the frame-to-setpoint latency
     degage: DegageParams = field(default_factory=DegageParams)
+    closing: ClosingParams = field(default_factory=ClosingParams)
 
     def __post_init__(self) -> None:
         for name in ("margin_cols", "max_offset_cols", "hysteresis_cols", "flank_cols",
@@ -93,23 +95,31 @@ class SteerParams:
 
 @dataclass(frozen=True)
 class Grid:
-    """One occupancy grid read back as clearance (m, per column), its capture time (s) and
-    the integrated heading then (rad)."""
+    """One occupancy grid read back as clearance (m, per column), its capture time (s),
+    the integrated heading then (rad) and position (m, :class:`navcore.closing.Pose`);
+    ``settled_m``: the clearance with the columns that were drivable in the grid before
+    set to NaN (DEGAGE's growth term reads them as touching), None when not known."""
 
     t_s: float
     heading_rad: float
     clearance_m: np.ndarray = field(compare=False)
+    x_m: float = 0.0
+    y_m: float = 0.0
+    settled_m: np.ndarray | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
 class CaaState:
     """Memory between decisions: the filter; the gap steered into, as a bearing (rad, same
     frame as ``heading_rad``); the heading integrated from the commanded yaw rate; the
-    time of the last decision; the last grids."""
+    time of the last decision; the last grids; the position integrated from the
+    commanded speed (m, :class:`navcore.closing.Pose`)."""
 
     control: ControlState = ControlState()
     gap_bearing_rad: float | None = None
     heading_rad: float = 0.0
+    x_m: float = 0.0
+    y_m: float = 0.0
     t_s: float | None = None
     grids: tuple[Grid, ...] = ()
 
@@ -159,12 +169,7 @@ def closing_ttc(grids: Sequence[Grid], window: slice, params: SteerParams) -> fl
     width = len(new.clearance_m)
     if span < params.min_span_s or len(old.clearance_m) != width:
         return None
-    f = focal_px(width, params.degage.hfov_deg)
-    half = math.radians(params.degage.hfov_deg) / 2.0
-    # Where each current column looked in the old grid (the heading changed meanwhile).
-    then = _col_angle(np.arange(width) + 0.5, width, f) + (new.heading_rad - old.heading_rad)
-    idx = np.floor(width / 2.0 + f * np.tan(np.clip(then, -half, half))).astype(int)
-    old_c = np.where(np.abs(then) < half, old.clearance_m[np.clip(idx, 0, width - 1)], np.inf)
+    old_c = _turned(old, new.heading_rad, params)  # the heading changed meanwhile
     m = params.neighbour_cols
     padded = np.pad(old_c, m, constant_values=np.inf)
     nearest_then = sliding_window_view(padded, 2 * m + 1).min(axis=1)
@@ -182,13 +187,36 @@ def remember(
     t_s: float,
     heading_rad: float = 0.0,
     params: SteerParams | None = None,
+    position_m: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[Grid, ...]:
     """``grids`` with this one added: the last ``history`` of them, none older than
     ``history_max_age_s`` and none from a later time (a clock step back forgets them)."""
     prm = params or SteerParams()
-    grid = Grid(t_s, heading_rad, clearance_of(np.asarray(occupancy), prm.degage))
+    clearance = clearance_of(np.asarray(occupancy), prm.degage)
     kept = [g for g in grids if 0.0 < t_s - g.t_s <= prm.history_max_age_s]
+    settled = None
+    if kept and len(kept[-1].clearance_m) == len(clearance):
+        # A column's first occupied frame, and a reading nearer than anything could have
+        # come since the last grid, are DEGAGE's growth term, not range.
+        last = kept[-1]
+        before = _turned(last, heading_rad, prm)
+        moved = math.hypot(position_m[0] - last.x_m, position_m[1] - last.y_m)
+        reach = moved + prm.closing.max_mover_m_s * (t_s - last.t_s)
+        settled = np.where(before < prm.degage.d_low_m, np.maximum(clearance, before - reach),
+                           np.nan)  # fmt: skip
+    grid = Grid(t_s, heading_rad, clearance, position_m[0], position_m[1], settled)
     return (*kept[-(prm.history - 1) :], grid)
+
+
+def _turned(old: Grid, heading_rad: float, params: SteerParams) -> np.ndarray:
+    """``old``'s clearance at the current columns (the heading changed since; inf where
+    a column looked outside the old view)."""
+    width = len(old.clearance_m)
+    f = focal_px(width, params.degage.hfov_deg)
+    half = math.radians(params.degage.hfov_deg) / 2.0
+    then = _col_angle(np.arange(width) + 0.5, width, f) + (heading_rad - old.heading_rad)
+    idx = np.floor(width / 2.0 + f * np.tan(np.clip(then, -half, half))).astype(int)
+    return np.where(np.abs(then) < half, old.clearance_m[np.clip(idx, 0, width - 1)], np.inf)
 
 
 def find_gap(
@@ -244,8 +272,10 @@ def adjust(
     dt = 0.0 if prev.t_s is None else t_s - prev.t_s
     grids = prev.grids if dt >= 0.0 else ()
     yaw_rate = paper.velocity_command(prev.control, control).yaw_rate_rad_s
-    heading = prev.heading_rad + yaw_rate * max(dt, 0.0)
-    base = replace(prev, heading_rad=heading, t_s=t_s, grids=grids)
+    pose = advance(Pose(prev.x_m, prev.y_m, prev.heading_rad), prev.control.v_m_s, yaw_rate,
+                   max(dt, 0.0))  # fmt: skip
+    heading = pose.heading_rad
+    base = replace(prev, heading_rad=heading, x_m=pose.x_m, y_m=pose.y_m, t_s=t_s, grids=grids)
     if occupancy is None or len(occupancy) == 0:
         return CaaStep(replace(base, control=paper.low_pass(prev.control, s, p, control),
                                gap_bearing_rad=None), "follow", None, s)  # fmt: skip
@@ -260,7 +290,7 @@ def adjust(
     risk = window_risk(s, occ, cp)
     width = len(occ)
     f = focal_px(width, prm.degage.hfov_deg)
-    grids = remember(grids, occ, t_s, heading, prm)
+    grids = remember(grids, occ, t_s, heading, prm, (pose.x_m, pose.y_m))
     s_fly, factor, gap_bearing, branch = s, 1.0, None, "follow"
     if risk >= cp.t_low:
         prev_col = None
@@ -278,14 +308,34 @@ def adjust(
             factor, branch = control.alpha, "slow"
     state = paper.low_pass(prev.control, s_fly, p, control)
     v = state.v_m_s * factor
-    ttc = closing_ttc(grids, occupancy_window(s_fly, width, cp.drone_width_cols
-                                              + 2.0 * prm.flank_cols), prm)  # fmt: skip
-    if ttc is not None and branch != "stop":
-        t_stop = stopping_time_s(prev.control.v_m_s, prm)
-        if ttc < t_stop:
-            v, branch = 0.0, "closing"
-        elif ttc < 2.0 * t_stop:
-            v, branch = min(v, control.alpha * state.v_m_s), "closing"
+    v_fly, ttc = _collision_course(grids, pose, prev.control.v_m_s, v, state, control, prm)
+    if v_fly < v - 1e-9:
+        v, branch = v_fly, "closing"
     control_state = ControlState(v_m_s=v, theta_rad=state.theta_rad)
     out = replace(base, control=control_state, gap_bearing_rad=gap_bearing, grids=grids)
     return CaaStep(out, branch, risk, s_fly, ttc)
+
+
+def _collision_course(
+    grids: Sequence[Grid],
+    pose: Pose,
+    v0_m_s: float,
+    v_m_s: float,
+    state: ControlState,
+    control: ControlParams,
+    params: SteerParams,
+) -> tuple[float, float | None]:
+    """:func:`navcore.closing.react` on the newest grid against the oldest one kept."""
+    new = grids[-1]
+    pts = body_points(new.clearance_m if new.settled_m is None else new.settled_m,
+                      params.degage)  # fmt: skip
+    old = grids[0] if len(grids) > 1 else new
+    old_pts = body_points(old.clearance_m if old.settled_m is None else old.settled_m,
+                          params.degage)  # fmt: skip
+    if old is new or len(old.clearance_m) != len(new.clearance_m):
+        old_pts = np.full_like(pts, np.nan)
+    new_world = to_world(pts, pose)
+    old_world = to_world(old_pts, Pose(old.x_m, old.y_m, old.heading_rad))
+    yaw_rate = paper.velocity_command(state, control).yaw_rate_rad_s
+    return react(new_world, old_world, new.t_s - old.t_s, pose, v0_m_s, v_m_s, control.alpha,
+                 yaw_rate, params.reaction_s, params.brake_m_s2, params.closing)  # fmt: skip
