@@ -330,8 +330,10 @@ def _collision_course(
     pts = body_points(new.clearance_m if new.settled_m is None else new.settled_m,
                       params.degage)  # fmt: skip
     old = grids[0] if len(grids) > 1 else new
-    old_pts = body_points(old.clearance_m if old.settled_m is None else old.settled_m,
-                          params.degage)  # fmt: skip
+    # The older grid in full (a mover seen for a few frames has no settled reading there
+    # yet), less the readings inside the box: growth spikes there match nothing real.
+    old_pts = body_points(old.clearance_m, params.degage)
+    old_pts[(np.abs(old_pts) <= params.closing.box_half_m).all(axis=1)] = np.nan
     if old is new or len(old.clearance_m) != len(new.clearance_m):
         old_pts = np.full_like(pts, np.nan)
     new_world = to_world(pts, pose)

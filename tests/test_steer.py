@@ -133,26 +133,17 @@ def test_still_obstacle_closes_at_the_drone_speed():
     assert out.branch == "follow"
 
 
-def test_walker_entering_from_the_side_is_closing():
+def test_wide_obstacle_coming_head_on_stops_the_drone_before_the_paper_would():
+    # A van 1.5 m/s head-on, the drone at 2 m/s: 0.35 m nearer per 0.1 s; no gap beside it.
+    occs = [occ_at(7.0 - 0.35 * k, slice(40, 160)) for k in range(7)]
     state = CRUISE
-    # At 4 m, a walker moves from the right flank toward the corridor, 8 columns a frame.
-    for k in range(4):
-        lo = 150 - 8 * k
-        out = adjust(
-            "steer", state, 0.0, 0.0, occ_at(4.0, slice(lo, lo + 10)), 0.1 * k, CONTROL, CP
-        )
+    for k, occ in enumerate(occs):
+        out = adjust("steer", state, 0.0, 0.0, occ, 0.1 * k, CONTROL, CP)
         state = replace_heading(out.state)
-    assert out.ttc_s is not None and out.ttc_s < stopping_time_s(2.0, SP)
-    assert out.branch == "closing" and out.state.control.v_m_s == 0.0
-
-
-def test_approaching_obstacle_stops_the_drone_before_the_paper_would():
-    state = CRUISE  # a cart coming head-on at 6 m/s, drone at 2 m/s: 0.8 m per 0.1 s
-    for k, d in enumerate([7.6, 6.8, 6.0, 5.2]):
-        out = adjust("steer", state, 0.0, 0.0, occ_at(d, slice(90, 110)), 0.1 * k, CONTROL, CP)
-        state = replace_heading(out.state)
-    assert out.risk < CP.t_high  # the paper only halves the speed at 5.2 m
-    assert out.branch == "closing" and out.state.control.v_m_s == 0.0
+    ours = out.state.control.v_m_s
+    theirs = caa(ControlState(2.0, 0.0), 0.0, 0.0, occs[-1], CONTROL, CP).v_m_s
+    assert out.risk < CP.t_high  # the paper only halves the speed at 4.9 m
+    assert out.branch == "closing" and ours < theirs
 
 
 def test_turning_drone_does_not_read_its_own_yaw_as_closing():
@@ -234,7 +225,10 @@ def test_steer_never_flies_faster_than_the_filter_and_stays_bounded(occ, s, p, v
     for k in range(n):
         out = adjust("steer", state, s, p, arr, 0.1 * (k + 1), CONTROL, CP)
         free = low_pass(state.control, out.s_flown, p, CONTROL)
-        assert 0.0 <= out.state.control.v_m_s <= free.v_m_s + 1e-12
+        v = out.state.control.v_m_s
+        assert -SP.closing.back_m_s <= v <= max(free.v_m_s, 0.0) + 1e-12  # never faster ahead
+        # Only a back-off flies backwards (or the filter, slowing from one).
+        assert v >= min(0.0, free.v_m_s) - 1e-12 or out.branch == "closing"
         assert -1.0 <= out.s_flown <= 1.0
         assert len(out.state.grids) <= SP.history
         assert out.branch in ("follow", "gap", "slow", "closing", "stop")

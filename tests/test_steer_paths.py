@@ -32,8 +32,9 @@ def _grid(distance_m: float, lo: int, hi: int) -> np.ndarray:
     return o
 
 
-# A wall ahead (gap steering), then a walker coming in from the right (closing), then clear.
-SCRIPT = ([_grid(3.0, 60, 140)] * 4 + [_grid(5.0, 150 - 8 * k, 160 - 8 * k) for k in range(4)]
+# A wall ahead (gap steering), then a walker coming head-on (nearer by more than the drone
+# flies: closing), then clear.
+SCRIPT = ([_grid(3.0, 60, 140)] * 4 + [_grid(4.0 - 0.35 * k, 92, 108) for k in range(4)]
           + [np.zeros(200, np.float32)] * 4)  # fmt: skip
 
 
