@@ -148,3 +148,63 @@ def test_eval_flights_can_fly_navnet_depth_on_the_broad_onnx_standin():
     assert "standin_depth_broad.onnx" in policy.depth.description
     default = make_sim_policy("navnet+depth")
     assert "standin_depth.pt" in default.depth.description
+
+
+def test_off_ground_marks_obstacles_never_the_flat_ground():
+    import torch
+
+    from codrone.training.train_depth import off_ground
+
+    h = w = 80
+    dy = np.arange(h) + 0.5 - h / 2.0
+    for alt in (1.6, 2.0, 2.4):  # the corpus's altitudes: flat ground is never marked
+        ground = np.where(dy > 0, alt * (w / 2.0) / np.maximum(dy, 1e-3), 100.0)
+        depth = torch.from_numpy(np.repeat(ground[:, None], w, 1)[None].astype(np.float32))
+        assert not off_ground(depth).any()
+        depth[0, 30:45, 10:14] = 6.0  # a post 6 m ahead, across the horizon
+        mask = off_ground(depth)[0]
+        assert mask[30:41, 10:14].all() and mask.sum() <= 15 * 4
+
+
+def test_corpus_variety_2_is_denser_and_raises_boxes():
+    with pytest.raises(ValueError, match="variety"):
+        CorpusConfig(variety=3)
+    dense = CorpusConfig.dense()
+    assert dense.variety == 2 and dense.min_shapes == 3 and dense.max_shapes == 12
+
+    def raised(variety: int) -> int:  # box-only shapes whose largest box is off the ground
+        rng = np.random.default_rng(3)
+        drawn = [random_shape(rng, 0.0, 0.0, variety) for _ in range(600)]
+        bodies = [max(s, key=lambda q: np.prod(q[1])) for s in drawn
+                  if all(q[0] == "box" for q in s)]  # fmt: skip
+        return sum(q[2][2] - q[1][2] / 2.0 > 0.25 for q in bodies)
+
+    assert raised(2) > 1.5 * raised(1)  # variety 1 lifts panels only; 2 boxes too
+    rng = np.random.default_rng(3)
+    drawn = [random_shape(rng, 0.0, 0.0, 2) for _ in range(600)]
+    posts = [q for s in drawn for q in s if q[0] == "cylinder" and q[1][0] < 0.03]
+    assert posts  # thinner than variety 1's 3 cm floor for posts
+
+
+def test_ci_sized_broad2_run_at_another_input_size_exports_a_matching_onnx(tmp_path):
+    from codrone.training.train_depth import main
+    from edge.depth.base import check_depth_backend
+    from edge.depth.registry import make_backend
+    from edge.depth.standin import export_standin_onnx, load_standin
+
+    out = tmp_path / "b2.pt"
+    argv = ["--corpus", "broad2", "--corpus-worlds", "1", "--frames-per-world", "4",
+            "--epochs", "1", "--test-worlds", "1", "--test-frames-per-world", "2",
+            "--input-size", "64", "--widths", "8,8,8,8,8", "--obstacle-weight", "4",
+            "--threads", "1", "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    model, meta = load_standin(out)
+    assert model.input_size == 64 and model.widths == (8, 8, 8, 8, 8)
+    assert meta["corpus"] == "broad2" and meta["obstacle_weight"] == 4.0
+    onnx_b = make_backend(f"standin:{export_standin_onnx(model, tmp_path / 'b2.onnx')}")
+    check_depth_backend(onnx_b)
+    frame = np.random.default_rng(2).integers(0, 255, (200, 200, 3), dtype=np.uint8)
+    a = make_backend(f"standin:{out}").estimate([frame])[0].values
+    assert np.allclose(a, onnx_b.estimate([frame])[0].values, rtol=1e-3)
+    with pytest.raises(SystemExit, match="multiple"):
+        main([*argv[:-3], "--input-size", "60", "--out", str(out)])

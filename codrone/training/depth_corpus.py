@@ -6,8 +6,9 @@ scenes of the levels (``easy`` / ``medium`` / ``hard``: the seen kinds and the r
 vegetation), filled at random poses with procedurally generated shapes of random size,
 colour, banding and orientation:
 
-- ``box``: any extents, on the ground, partly sunk (as if rising) or tipped over;
-- ``cylinder``: posts of any thickness, upright or leaning;
+- ``box``: any extents, on the ground, partly sunk (as if rising), tipped over, or raised
+  off the ground (floating, or on two to four thin legs: nothing under it but road);
+- ``cylinder``: posts of any thickness (from 3 cm across), upright or leaning;
 - ``bar``: thin bars and wires (1-6 cm thick) at any angle and height, with or without
   posts at their ends;
 - ``panel``: thin boards, on the ground or raised on two legs;
@@ -45,12 +46,16 @@ from sitl_bridge.world import DIFFICULTIES, WorldSpec, generate_world
 CORPUS_SEEDS = tuple(range(60000, 61000))
 EVALUATION_SEED_CEILING = 10000  # every world seed flown or benched in the docs is below
 SHAPES = ("box", "cylinder", "bar", "panel", "sphere", "clutter")
-_SHAPE_WEIGHTS = (0.22, 0.14, 0.2, 0.18, 0.1, 0.16)
+_SHAPE_WEIGHTS = {1: (0.22, 0.14, 0.2, 0.18, 0.1, 0.16), 2: (0.22, 0.16, 0.22, 0.16, 0.08, 0.16)}
+VARIETIES = (1, 2)
 
 
 @dataclass(frozen=True)
 class CorpusConfig:
-    """Frames per world, stored sizes (px), the pose draw (m, rad) and the shapes per frame."""
+    """Frames per world, stored sizes (px), the pose draw (m, rad), the shapes per frame
+    and the shape ``variety``: 1 is the first broad corpus (``standin_depth_broad``), 2
+    adds raised boxes and thinner posts (``random_shape``) and denser frames
+    (:meth:`dense`)."""
 
     frames_per_world: int = 50
     rgb_size: int = 96
@@ -63,6 +68,21 @@ class CorpusConfig:
     max_shapes: int = 8
     empty_share: float = 0.15  # frames with the level's content only
     ahead_m: tuple[float, float] = (0.8, 25.0)
+    variety: int = 1
+    min_shapes: int = 1
+
+    def __post_init__(self) -> None:
+        if self.variety not in VARIETIES:
+            raise ValueError(f"variety must be one of {VARIETIES}, got {self.variety}")
+        if not 1 <= self.min_shapes <= self.max_shapes:
+            raise ValueError(f"need 1 <= min_shapes <= max_shapes, got {self.min_shapes}, "
+                             f"{self.max_shapes}")  # fmt: skip
+
+    @classmethod
+    def dense(cls, **kw: int) -> CorpusConfig:
+        """Variety 2 with 3-12 shapes in nine frames of ten: the frames of the first
+        corpus often held one small far shape, a few pixels of supervision."""
+        return cls(variety=2, min_shapes=3, max_shapes=12, empty_share=0.1, **kw)
 
 
 def corpus_world(seed: int, cfg: CorpusConfig) -> WorldSpec:
@@ -118,9 +138,12 @@ def _banded_box(rng, dims, centre, quat, colour) -> list[_Prim]:
     return out
 
 
-def random_shape(rng: np.random.Generator, x: float, y: float) -> list[_Prim]:
-    """One procedural shape standing at (or hanging over) world (x, y): its primitives."""
-    kind = SHAPES[int(rng.choice(len(SHAPES), p=_SHAPE_WEIGHTS))]
+def random_shape(
+    rng: np.random.Generator, x: float, y: float, variety: int = 1
+) -> list[_Prim]:
+    """One procedural shape standing at (or hanging over) world (x, y): its primitives
+    (``variety`` as in :class:`CorpusConfig`; 1 draws exactly as the first corpus did)."""
+    kind = SHAPES[int(rng.choice(len(SHAPES), p=_SHAPE_WEIGHTS[variety]))]
     colour = random_colour(rng)
     yaw = float(rng.uniform(-math.pi, math.pi))
     banded = rng.random() < 0.33
@@ -128,16 +151,28 @@ def random_shape(rng: np.random.Generator, x: float, y: float) -> list[_Prim]:
         dims = (_log_uniform(rng, 0.15, 4.5), _log_uniform(rng, 0.15, 4.5),
                 _log_uniform(rng, 0.2, 3.5))  # fmt: skip
         tilt = (rng.normal(0.0, 0.4), rng.normal(0.0, 0.4)) if rng.random() < 0.2 else (0, 0)
-        sunk = rng.uniform(0.0, dims[2]) if rng.random() < 0.15 else 0.0  # rising
-        quat = _quat(float(tilt[0]), float(tilt[1]), yaw)
-        centre = (x, y, dims[2] / 2.0 - sunk)
-        return (
-            _banded_box(rng, dims, centre, quat, colour)
-            if banded
-            else [("box", dims, centre, quat, colour)]
-        )
+        u = rng.random()
+        sunk = rng.uniform(0.0, dims[2]) if u < 0.15 else 0.0  # rising
+        lift = float(rng.uniform(0.3, 1.6)) if u > 0.8 and variety > 1 else 0.0  # in the air
+        quat = _quat(float(tilt[0]), float(tilt[1]), yaw) if not lift else _quat(0, 0, yaw)
+        centre = (x, y, lift + dims[2] / 2.0 - sunk)
+        prims = (_banded_box(rng, dims, centre, quat, colour) if banded
+                 else [("box", dims, centre, quat, colour)])  # fmt: skip
+        if not lift:
+            return prims
+        legs = int(rng.choice((0, 2, 4)))
+        c, s = math.cos(yaw), math.sin(yaw)
+        leg_colour, leg_w = random_colour(rng), _log_uniform(rng, 0.04, 0.3)
+        for k in range(legs):  # under the corners (two: under one end's corners)
+            ax = (dims[0] / 2.0 - leg_w / 2.0) * (1.0 if k % 2 else -1.0)
+            ay = (dims[1] / 2.0 - leg_w / 2.0) * (1.0 if k < 2 or legs == 2 else -1.0)
+            prims.append(("box", (leg_w, leg_w, lift),
+                          (x + c * ax - s * ay, y + s * ax + c * ay, lift / 2.0), quat,
+                          leg_colour))  # fmt: skip
+        return prims
     if kind == "cylinder":
-        r, h = _log_uniform(rng, 0.03, 0.6), float(rng.uniform(0.5, 4.5))
+        r_min = 0.03 if variety == 1 else 0.015
+        r, h = _log_uniform(rng, r_min, 0.6), float(rng.uniform(0.5, 4.5))
         lean = rng.normal(0.0, 0.25) if rng.random() < 0.3 else 0.0
         prims: list[_Prim] = [("cylinder", (r, h), (x, y, h / 2.0), _quat(lean, 0, yaw), colour)]
         if banded:  # a band of another colour, as on a marker post
@@ -263,14 +298,14 @@ def record_corpus_world(seed: int, cfg: CorpusConfig) -> dict[str, np.ndarray]:
             alt = cfg.altitude_m + float(rng.uniform(-cfg.altitude_jitter_m, cfg.altitude_jitter_m))
             bodies = []
             if rng.random() >= cfg.empty_share:
-                for _ in range(int(rng.integers(1, cfg.max_shapes + 1))):
+                for _ in range(int(rng.integers(cfg.min_shapes, cfg.max_shapes + 1))):
                     lo, hi = cfg.ahead_m
                     d = lo + (hi - lo) * float(rng.random()) ** 2  # more near than far
                     # Ahead along the camera's heading, spread across the road and verges.
                     across = float(np.clip(rng.normal(0.0, hw), -hw - 2.5, hw + 2.5))
                     ox = x + d * math.cos(heading) + across * math.sin(heading)
                     oy = y + d * math.sin(heading) - across * math.cos(heading)
-                    for prim in random_shape(rng, ox, oy):
+                    for prim in random_shape(rng, ox, oy, cfg.variety):
                         # Never around the lens: the camera would see a shape's inside.
                         if math.dist(prim[2], (x, y, alt)) > _radius(prim) + 0.4:
                             bodies.append(_add_body(cid, prim))

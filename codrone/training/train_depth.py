@@ -1,7 +1,10 @@
 """Train the stand-in depth network (a stand-in for Depth Anything V2) and measure it.
 
 Loss: L1 on log depth, with the rows at flight altitude (what DEGAGE reads) weighted
-``band_weight`` times. Augmentation: horizontal flip (image and depth) and a ±15 %
+``band_weight`` times and the pixels that stand off the ground plane (:func:`off_ground`:
+obstacles, verges, the cliff) ``obstacle_weight`` times: without it the few obstacle
+pixels lose to the many road and sky ones and the network learns the empty road.
+Augmentation: horizontal flip (image and depth) and a ±15 %
 brightness / contrast jitter. Adam with a cosine-decayed learning rate. Held-out metrics
 (:func:`depth_metrics`) at the camera's 200×200 on worlds never trained on.
 
@@ -39,7 +42,7 @@ from codrone.training.depth_dataset import (
 )
 from edge.depth.standin import (
     DESCRIPTION,
-    OUTPUT_SIZE,
+    INPUT_SIZE,
     StandinDepthBackend,
     StandinDepthNet,
     save_standin,
@@ -56,26 +59,45 @@ def _band_weights(size: int, band_weight: float) -> torch.Tensor:
     return w / w.mean()
 
 
+def off_ground(depth: torch.Tensor, min_altitude_m: float = 1.6) -> torch.Tensor:
+    """Pixels of (N, H, W) z-depth (m, a zero-pitch 90° camera) nearer than the flat
+    ground could be: above the horizon anything within ``METRIC_CAP_M``; below it, nearer
+    than 0.8× the ground's depth for the lowest altitude flown (so no ground pixel counts
+    at any altitude of the corpus). Geometry only: no kind or label is used."""
+    h, w = depth.shape[-2:]
+    f = w / 2.0  # focal length in px for the 90° horizontal field of view
+    dy = torch.arange(h, dtype=torch.float32) + 0.5 - h / 2.0
+    ground = torch.where(dy > 0, min_altitude_m * f / dy.clamp(min=1e-3), torch.inf)
+    limit = torch.minimum(0.8 * ground, torch.tensor(METRIC_CAP_M))
+    return depth < limit[:, None]
+
+
 def train(
     data: dict[str, np.ndarray],
     epochs: int = 5,
     batch_size: int = 32,
     lr: float = 2e-3,
     band_weight: float = 3.0,
+    obstacle_weight: float = 1.0,
+    widths: tuple[int, ...] = (16, 32, 48, 64),
     seed: int = 0,
     progress: bool = True,
 ) -> tuple[StandinDepthNet, dict[str, list[float]]]:
-    """Fit a StandinDepthNet on ``data`` (rgb (N,96,96,3) uint8, depth (N,48,48) m)."""
+    """Fit a StandinDepthNet on ``data`` (rgb (N,S,S,3) uint8, depth (N,S/2,S/2) m; S the
+    network's input size). ``obstacle_weight`` 1 is the first stand-ins' plain loss."""
+    size = int(data["rgb"].shape[1])
+    if data["depth"].shape[1:] != (size // 2, size // 2):
+        raise ValueError(f"depth {data['depth'].shape[1:]} is not half the rgb's {size} px")
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    model = StandinDepthNet().to(memory_format=torch.channels_last)
+    model = StandinDepthNet(widths, size).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     n = len(data["rgb"])
     steps = epochs * math.ceil(n / batch_size)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
     rgb = torch.from_numpy(data["rgb"])
     target = torch.from_numpy(np.log(np.clip(data["depth"].astype(np.float32), 0.3, 100.0)))
-    weights = _band_weights(OUTPUT_SIZE, band_weight)
+    weights = _band_weights(size // 2, band_weight)
     history: dict[str, list[float]] = {"step_loss": [], "epoch_loss": []}
     bar = tqdm(total=steps, desc="stand-in depth", unit="batch", disable=not progress)
     for _epoch in range(epochs):
@@ -92,7 +114,8 @@ def train(
             gain = 1.0 + 0.3 * (torch.rand(len(idx), 1, 1, 1, generator=gen) - 0.5)
             bias = 0.15 * (torch.rand(len(idx), 1, 1, 1, generator=gen) - 0.5)
             x = (x * gain + bias).clamp_(0.0, 1.0).contiguous(memory_format=torch.channels_last)
-            loss = ((model(x)[:, 0] - y).abs() * weights).mean()
+            pix = weights * (1.0 + (obstacle_weight - 1.0) * off_ground(y.exp()))
+            loss = ((model(x)[:, 0] - y).abs() * pix).sum() / pix.sum()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -181,20 +204,28 @@ def plot_history(history: dict[str, list[float]], path: str | Path) -> Path:
 def _training_frames(
     args: argparse.Namespace, progress: bool
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    if args.corpus == "broad":
+    if args.corpus in ("broad", "broad2"):
         seeds = list(CORPUS_SEEDS[: args.corpus_worlds])
-        meta: dict[str, Any] = {"corpus": "broad", "train_seeds": seeds}
+        meta: dict[str, Any] = {"corpus": args.corpus, "train_seeds": seeds}
     else:
         seeds = list(TRAIN_SEEDS[: args.train_worlds])
         meta = {"corpus": "levels", "train_seeds": seeds}
     cache = Path(args.cache) if args.cache else None
+    size = args.input_size
     if cache is not None and cache.is_file():
         with np.load(cache) as z:
-            return {"rgb": z["rgb"], "depth": z["depth"]}, meta
-    if args.corpus == "broad":
-        data = record_corpus(seeds, CorpusConfig(frames_per_world=args.frames_per_world), progress)
+            data = {"rgb": z["rgb"], "depth": z["depth"]}
+        if data["rgb"].shape[1:3] != (size, size):
+            raise SystemExit(f"--cache {cache}: frames are {data['rgb'].shape[1]} px, "
+                             f"--input-size is {size}")  # fmt: skip
+        return data, meta
+    if args.corpus in ("broad", "broad2"):
+        make = CorpusConfig.dense if args.corpus == "broad2" else CorpusConfig
+        cfg_b = make(frames_per_world=args.frames_per_world, rgb_size=size, depth_size=size // 2)
+        data = record_corpus(seeds, cfg_b, progress)
     else:
-        cfg = DepthDatasetConfig(frames_per_world=args.frames_per_world)
+        cfg = DepthDatasetConfig(frames_per_world=args.frames_per_world, rgb_size=size,
+                                 depth_size=size // 2)  # fmt: skip
         data = record_worlds(seeds, cfg, progress)
     if cache is not None:
         cache.parent.mkdir(parents=True, exist_ok=True)
@@ -209,17 +240,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--train-worlds", type=int, default=len(TRAIN_SEEDS))
     ap.add_argument("--test-worlds", type=int, default=len(TEST_SEEDS))
     ap.add_argument("--test-frames-per-world", type=int, default=30)
-    ap.add_argument("--corpus", choices=("levels", "broad"), default="levels",
+    ap.add_argument("--corpus", choices=("levels", "broad", "broad2"), default="levels",
                     help="levels: the level worlds' frames (the first stand-in); broad: the "
-                    "domain-randomised corpus of codrone.training.depth_corpus")  # fmt: skip
+                    "domain-randomised corpus of codrone.training.depth_corpus; broad2: its "
+                    "variety 2, denser (CorpusConfig.dense)")  # fmt: skip
     ap.add_argument("--corpus-worlds", type=int, default=100, help="broad corpus: worlds")
     ap.add_argument("--cache", default=None, help="training frames .npz (reused when present)")
+    ap.add_argument("--input-size", type=int, default=INPUT_SIZE,
+                    help="network input (px, square; the output is half of it)")
+    ap.add_argument("--widths", default="16,32,48,64",
+                    help="channels per U-Net level, comma-separated")
+    ap.add_argument("--obstacle-weight", type=float, default=1.0,
+                    help="loss weight of off-ground pixels (1: the plain loss)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default="out/depth/standin_depth.pt")
     ap.add_argument("--metrics", default=None, help="metrics JSON (default: beside --out)")
     ap.add_argument("--plot", default=None, help="loss plot PNG (default: beside --out)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    try:
+        widths = tuple(int(w) for w in args.widths.split(","))
+        StandinDepthNet(widths, args.input_size)
+    except ValueError as exc:
+        raise SystemExit(f"--widths / --input-size: {exc}") from exc
+    if min(widths) < 1 or args.obstacle_weight <= 0 or args.epochs < 1:
+        raise SystemExit("--widths must be positive, --obstacle-weight > 0, --epochs >= 1")
     torch.set_num_threads(args.threads)
     progress = not args.no_progress
     t0 = time.time()
@@ -228,11 +273,14 @@ def main(argv: list[str] | None = None) -> int:
                          DepthDatasetConfig(frames_per_world=args.test_frames_per_world,
                                             rgb_size=0, depth_size=0), progress)  # fmt: skip
     t_data = time.time() - t0
-    model, history = train(data, epochs=args.epochs, progress=progress)
+    model, history = train(data, epochs=args.epochs, obstacle_weight=args.obstacle_weight,
+                           widths=widths, progress=progress)  # fmt: skip
     out = Path(args.out)
     meta = {"description": DESCRIPTION, **train_meta,
             "test_seeds": list(TEST_SEEDS[: args.test_worlds]), "train_frames": len(data["rgb"]),
-            "epochs": args.epochs, "final_epoch_loss": history["epoch_loss"][-1]}  # fmt: skip
+            "epochs": args.epochs, "input_size": args.input_size, "widths": list(widths),
+            "obstacle_weight": args.obstacle_weight,
+            "final_epoch_loss": history["epoch_loss"][-1]}  # fmt: skip
     save_standin(model, out, meta)
     result = evaluate(StandinDepthBackend(out), test)
     result.update(meta, data_s=round(t_data, 1), total_s=round(time.time() - t0, 1),

@@ -2,10 +2,11 @@
 RGB → depth pairs. It is a **stand-in for Depth Anything V2**: no foundation-model weights
 can be downloaded in this environment, so every report of its numbers says so.
 
-``StandinDepthNet``: a four-level U-Net (16-32-48-64 channels, stride-2 3×3 convolutions,
-bilinear upsampling with skip connections), ≈ 0.19 M parameters. Input (N, 3, 96, 96) RGB
-in [0, 1]; output (N, 1, 48, 48) log metric depth (ln m), resized by the backend to each
-frame's size. Metric (not relative) depth is possible because the simulator's camera and
+``StandinDepthNet``: a U-Net (stride-2 3×3 convolutions, bilinear upsampling with skip
+connections); the default is four levels of 16-32-48-64 channels, ≈ 0.19 M parameters.
+Input (N, 3, S, S) RGB in [0, 1], S = ``input_size`` (96 by default; the weights file
+records it); output (N, 1, S/2, S/2) log metric depth (ln m), resized by the backend to
+each frame's size. Metric (not relative) depth is possible because the simulator's camera and
 altitude are fixed, which is exactly why it is only a stand-in.
 
 Loading is strict (:func:`load_standin`): a missing or mismatched file raises
@@ -27,10 +28,11 @@ from torch import nn
 from edge.depth.base import DepthBackendError, check_images
 from navcore.degage import DepthMap
 
-INPUT_SIZE = 96  # px, square network input
-OUTPUT_SIZE = 48  # px, square network output
+INPUT_SIZE = 96  # px, square network input of the default (and of every version-1 file)
+OUTPUT_SIZE = 48  # px, square network output of the default: half the input
 WEIGHTS_FORMAT = "codrone-standin-depth"
-WEIGHTS_VERSION = 1
+WEIGHTS_VERSION = 2  # 2 adds ``input_size``; a version-1 file is a 96 px network
+READABLE_VERSIONS = (1, 2)
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "standin_depth.pt"
 LOG_DEPTH_RANGE = (-1.2, 4.61)  # ln(0.3 m) .. ln(100 m): the simulator's clip range
 DESCRIPTION = "stand-in for Depth Anything V2: small U-Net trained on simulator frames (metric)"
@@ -45,19 +47,26 @@ def _conv(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
 
 
 class StandinDepthNet(nn.Module):
-    """``forward(x)``: (N, 3, 96, 96) in [0, 1] → (N, 1, 48, 48) log depth (ln m)."""
+    """``forward(x)``: (N, 3, S, S) in [0, 1] → (N, 1, S/2, S/2) log depth (ln m), with
+    S = ``input_size`` (a multiple of 2 ** len(widths))."""
 
-    def __init__(self, widths: tuple[int, ...] = (16, 32, 48, 64)) -> None:
+    def __init__(
+        self, widths: tuple[int, ...] = (16, 32, 48, 64), input_size: int = INPUT_SIZE
+    ) -> None:
         super().__init__()
+        if input_size % (2 ** len(widths)) or input_size < 2 ** len(widths):
+            raise ValueError(f"input_size {input_size} is not a multiple of {2 ** len(widths)}")
         self.widths = tuple(widths)
+        self.input_size = int(input_size)
+        self.output_size = self.input_size // 2
         chans = (3, *widths)
         self.down = nn.ModuleList(
             nn.Sequential(_conv(chans[i], chans[i + 1], 2), _conv(chans[i + 1], chans[i + 1]))
             for i in range(len(widths))
-        )  # 96 → 48 → 24 → 12 → 6
+        )  # S → S/2 → S/4 → S/8 → S/16
         self.up = nn.ModuleList(
             _conv(widths[i + 1] + widths[i], widths[i]) for i in reversed(range(len(widths) - 1))
-        )  # 6 → 12 → 24 → 48
+        )  # S/16 → S/8 → S/4 → S/2
         self.head = nn.Conv2d(widths[0], 1, 1)
         lo, hi = LOG_DEPTH_RANGE
         self.register_buffer("log_range", torch.tensor([lo, hi]), persistent=False)
@@ -78,12 +87,12 @@ class StandinDepthNet(nn.Module):
         return lo + (hi - lo) * torch.sigmoid(self.head(x))
 
 
-def to_input(images: Sequence[np.ndarray]) -> torch.Tensor:
-    """RGB uint8 frames of any size → (N, 3, 96, 96) float tensor in [0, 1] (channels-last:
-    faster convolutions on CPU)."""
+def to_input(images: Sequence[np.ndarray], size: int = INPUT_SIZE) -> torch.Tensor:
+    """RGB uint8 frames of any size → (N, 3, size, size) float tensor in [0, 1]
+    (channels-last: faster convolutions on CPU)."""
     batch = [
-        img if img.shape[:2] == (INPUT_SIZE, INPUT_SIZE)
-        else cv2.resize(img, (INPUT_SIZE, INPUT_SIZE), interpolation=cv2.INTER_AREA)
+        img if img.shape[:2] == (size, size)
+        else cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
         for img in images
     ]  # fmt: skip
     x = torch.from_numpy(np.stack(batch)).permute(0, 3, 1, 2)
@@ -93,14 +102,14 @@ def to_input(images: Sequence[np.ndarray]) -> torch.Tensor:
 def save_standin(
     model: StandinDepthNet, path: str | Path, meta: dict[str, Any] | None = None
 ) -> Path:
-    """Write ``{format, version, widths, state_dict (float16), meta}``: float16 halves
-    the shipped file; it loads back as float32."""
+    """Write ``{format, version, widths, input_size, state_dict (float16), meta}``:
+    float16 halves the shipped file; it loads back as float32."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: (v.half() if v.is_floating_point() else v).detach().clone()
              for k, v in model.state_dict().items()}  # fmt: skip
     blob = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "widths": list(model.widths),
-            "state_dict": state, "meta": meta or {}}  # fmt: skip
+            "input_size": model.input_size, "state_dict": state, "meta": meta or {}}  # fmt: skip
     torch.save(blob, path)
     return path
 
@@ -120,10 +129,10 @@ def load_standin(path: str | Path | None = None) -> tuple[StandinDepthNet, dict[
         raise DepthBackendError(f"cannot read stand-in depth weights {path}: {exc}") from exc
     if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
         raise DepthBackendError(f"{path} is not a stand-in depth weights file")
-    if blob.get("version") != WEIGHTS_VERSION:
+    if blob.get("version") not in READABLE_VERSIONS:
         raise DepthBackendError(f"{path}: weights version {blob.get('version')!r} unsupported")
     try:
-        model = StandinDepthNet(tuple(blob["widths"]))
+        model = StandinDepthNet(tuple(blob["widths"]), int(blob.get("input_size", INPUT_SIZE)))
         model.load_state_dict({k: v.float() if v.is_floating_point() else v
                                for k, v in blob["state_dict"].items()}, strict=True)  # fmt: skip
     except (KeyError, RuntimeError, TypeError, ValueError) as exc:
@@ -135,13 +144,14 @@ def load_standin(path: str | Path | None = None) -> tuple[StandinDepthNet, dict[
 
 
 def export_standin_onnx(model: StandinDepthNet, path: str | Path, opset: int = 17) -> Path:
-    """Write ``model`` as ONNX (float32, dynamic batch): ``rgb`` (N, 3, 96, 96) in [0, 1]
-    → ``log_depth`` (N, 1, 48, 48); :mod:`edge.depth.standin_onnx` runs it."""
+    """Write ``model`` as ONNX (float32, dynamic batch): ``rgb`` (N, 3, S, S) in [0, 1]
+    → ``log_depth`` (N, 1, S/2, S/2), S the model's input size;
+    :mod:`edge.depth.standin_onnx` runs it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     model = model.float().eval().to(memory_format=torch.contiguous_format)  # type: ignore[call-overload]
     torch.onnx.export(
-        model, (torch.zeros(1, 3, INPUT_SIZE, INPUT_SIZE),), str(path),
+        model, (torch.zeros(1, 3, model.input_size, model.input_size),), str(path),
         input_names=["rgb"], output_names=["log_depth"],
         dynamic_axes={"rgb": {0: "batch"}, "log_depth": {0: "batch"}},
         opset_version=opset, dynamo=False,
@@ -172,7 +182,7 @@ class StandinDepthBackend:
         if not images:
             return []
         with torch.inference_mode():
-            log_depth = self.model(to_input(images))[:, 0].numpy()
+            log_depth = self.model(to_input(images, self.model.input_size))[:, 0].numpy()
         out = []
         for img, ld in zip(images, log_depth, strict=True):
             h, w = img.shape[:2]

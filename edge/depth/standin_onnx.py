@@ -1,10 +1,10 @@
 """The stand-in depth network (a **stand-in for Depth Anything V2**) exported to ONNX and
 run on ONNX Runtime: the same network as :mod:`edge.depth.standin`, without torch.
 
-The file takes ``rgb`` (N, 3, 96, 96) float32 in [0, 1] and returns ``log_depth``
-(N, 1, 48, 48), ln of metric depth (m); :func:`edge.depth.standin.export_standin_onnx`
-writes it. The backend resizes, exponentiates and returns metric depth, like the torch
-backend to within float rounding.
+The file takes ``rgb`` (N, 3, S, S) float32 in [0, 1] (S as the file declares: 96 for the
+first stand-ins) and returns ``log_depth`` (N, 1, S/2, S/2), ln of metric depth (m);
+:func:`edge.depth.standin.export_standin_onnx` writes it. The backend resizes,
+exponentiates and returns metric depth, like the torch backend to within float rounding.
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import numpy as np
 from edge.depth.base import DepthBackendError, check_images
 from navcore.degage import DepthMap
 
-INPUT_SIZE = 96  # px: edge.depth.standin.INPUT_SIZE (not imported: that module needs torch)
 DEFAULT_ONNX = Path(__file__).resolve().parent.parent / "weights" / "standin_depth.onnx"
 
 
@@ -48,8 +47,11 @@ class StandinOnnxBackend:
         except Exception as exc:  # onnxruntime raises its own untyped errors
             raise DepthBackendError(f"cannot load stand-in ONNX file {self.path}: {exc}") from exc
         inp = self.session.get_inputs()[0]
-        if list(inp.shape[1:]) != [3, INPUT_SIZE, INPUT_SIZE]:
-            raise DepthBackendError(f"{self.path}: input {inp.shape} is not (N, 3, 96, 96)")
+        shape = list(inp.shape[1:])
+        square = len(shape) == 3 and isinstance(shape[1], int) and shape[1] == shape[2]
+        if not square or shape[0] != 3:
+            raise DepthBackendError(f"{self.path}: input {inp.shape} is not (N, 3, S, S)")
+        self.input_size = int(shape[1])
         self.input_name = inp.name
         self.description = (
             f"stand-in for Depth Anything V2 via ONNX Runtime ({self.path.name}), metric"
@@ -61,9 +63,10 @@ class StandinOnnxBackend:
         check_images(images)
         if not images:
             return []
+        size = self.input_size
         batch = [
-            img if img.shape[:2] == (INPUT_SIZE, INPUT_SIZE)
-            else cv2.resize(img, (INPUT_SIZE, INPUT_SIZE), interpolation=cv2.INTER_AREA)
+            img if img.shape[:2] == (size, size)
+            else cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
             for img in images
         ]  # fmt: skip
         x = np.stack(batch).transpose(0, 3, 1, 2).astype(np.float32) / np.float32(255.0)
