@@ -47,10 +47,12 @@ CAP_M = 50.0
 RECALL_RANGE_M = 10.0
 RANGE_RATIO = 1.25
 DEFAULT_SEEDS = "2100-2105"  # held out from every depth corpus and NavNet's data
-DEFAULT_MODELS = (
-    "old=standin:edge/weights/standin_depth.pt",
-    "new=standin:edge/weights/standin_depth_broad.pt",
-    "new-onnx=standin:edge/weights/standin_depth_broad.onnx",
+DEFAULT_MODELS = (  # oldest first; the JSON's top-level figures are the last one's
+    "levels=standin:edge/weights/standin_depth.pt",
+    "broad=standin:edge/weights/standin_depth_broad.pt",
+    "broad-onnx=standin:edge/weights/standin_depth_broad.onnx",
+    "broad2-onnx=standin:edge/weights/standin_depth_broad2.onnx",
+    "broad2=standin:edge/weights/standin_depth_broad2.pt",
 )
 
 
@@ -187,7 +189,8 @@ def bench_depth(
     frames_per_world: int = 20, threads: int = 1,
 ) -> dict[str, Any]:  # fmt: skip
     """Score each ``LABEL=SPEC`` model on the same frames (each on ``threads`` CPU
-    threads); the JSON layout of the CLI."""
+    threads); the JSON layout of the CLI, whose top-level ``by_class`` / ``by_kind`` are
+    the last model's."""
     backends = {}
     for item in models:
         label, _, spec = item.partition("=")
@@ -215,7 +218,7 @@ def bench_depth(
             "by_class": {c: tally.summary(c) for c in CLASSES},
             "by_kind": {k[5:]: tally.summary(k) for k in kinds},
         }
-    main = "new" if "new" in out["models"] else next(iter(out["models"]))
+    main = list(out["models"])[-1]  # the last listed: by convention the newest
     out["by_class"], out["by_kind"] = (out["models"][main]["by_class"],
                                        out["models"][main]["by_kind"])  # fmt: skip
     out["reported_model"] = main

@@ -18,6 +18,14 @@ and the broad-corpus stand-in (``--corpus broad``: codrone.training.depth_corpus
     .venv/bin/python -m codrone.training.train_depth --corpus broad --corpus-worlds 100 \\
         --frames-per-world 50 --epochs 3 --cache out/depth_broad/corpus.npz \\
         --out out/depth_broad/standin_depth.pt
+
+and its successor (the corpus's variety 2, 160 px input, five levels, off-ground pixels
+weighted 5×; edge/weights/README.md has the whole command)::
+
+    .venv/bin/python -m codrone.training.train_depth --corpus broad2 --corpus-worlds 200 \\
+        --frames-per-world 50 --input-size 160 --widths 16,32,48,64,96 \\
+        --obstacle-weight 5 --epochs 3 --cache out/depth_broad2/corpus.npz \\
+        --out out/depth_broad2/standin_depth.pt
 """
 
 from __future__ import annotations
