@@ -14,17 +14,12 @@ grid (DEGAGE's, column 0 = left) and adds two things:
   commanded window is clear again the network's steering wins (``follow``). With no gap it
   is the paper's rule: > T_high stops (``stop``), else the speed halves (``slow``).
 - **What closes in.** The last ``history`` grids are kept with their capture times (passed
-  in: the core has no clock). Each column's occupancy is read back as a clearance
-  (:func:`navcore.degage.occupancy_clearance_m`); the oldest grid is turned to the current
-  heading, and a column's closing rate is how much nearer it is now than the nearest of its
-  ``neighbour_cols`` neighbours then (the neighbourhood absorbs the small column shifts of
-  yaw lag and of flying forward; an obstacle that walks in from the side still reads as a
-  column that was free and is now near). Time-to-contact is clearance over closing rate,
-  looked for in the flown window widened by ``flank_cols`` on each side, where a walker
-  stands before it enters the corridor. Under the stopping time at the current speed
-  (``v / brake + reaction``) the drone stops, under twice that it slows (``closing``). For
-  a still obstacle dead ahead this is a stopping-distance check, well inside T_high's
-  3.5 m at 2 m/s; it is things that move that it catches early.
+  in: the core has no clock) and the pose integrated from the commanded speed and yaw rate.
+  :func:`navcore.closing.react` lays the oldest grid's surface points over the newest's,
+  reads each point's motion, and sweeps the drone's box along its arc for the asked speed,
+  half of it, a stop and a back-off; the first that nothing enters is flown (``closing``).
+  :func:`closing_ttc` (time-to-contact from the grids' clearance, the first rule) is kept
+  for the VLM primitives' obstacle stop (:mod:`navcore.motion_stop`).
 
 :func:`adjust` is the one entry point: the companion's decision loop, the edge and the
 simulated-time flights call it, for either mode, and record the branch that acted.
@@ -71,7 +66,7 @@ class SteerParams:
     history_max_age_s: float = 1.0
     min_span_s: float = 0.05  # shorter spans give no closing rate
     neighbour_cols: int = 4
-    flank_cols: float = 20.0
+    flank_cols: float = 20.0  # closing_ttc's window widening (the VLM primitives' stop)
     brake_m_s2: float = 3.0  # under the vehicle's 4 m/s² (MPC_ACC_HOR)
     reaction_s: float = 0.3  # a decision period plus the frame-to-setpoint latency
     degage: DegageParams = field(default_factory=DegageParams)
