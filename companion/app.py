@@ -141,7 +141,7 @@ class CompanionApp:
             self.camera, self.policy, self.streamer, control, settings.decision_hz,
             settings.frame_max_age_s, self.decision_log, self.notifier,
             offload=offload, deadline_s=settings.edge_deadline_s,
-            caa_mode=check_mode(settings.caa),
+            caa_mode=check_mode(settings.caa), poses=self.link,
         )  # fmt: skip
         self.driver = AuthorityDriver(
             self.authority, self.link, self.streamer, self.loop, self.notifier,

@@ -27,7 +27,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -37,6 +37,8 @@ from companion.offload import EdgeClient, OffloadError, Rule
 from companion.setpoints import SetpointStreamer
 from navcore.caa import CaaParams, ControlParams, ControlState, velocity_command
 from navcore.decision import NavDecision, Policy
+from navcore.motion_stop import grid_pose
+from navcore.pose import Pose
 from navcore.steer import CaaState, Grid, Mode, adjust, remember
 from runtime_kit.notify import ServiceNotifier
 
@@ -55,6 +57,10 @@ class LoopStats:
     edge_decisions: int = 0
 
 
+class PoseSource(Protocol):
+    def pose(self) -> Pose | None: ...  # newest telemetry, None when unknown
+
+
 class DecisionLoop:
     def __init__(
         self,
@@ -70,15 +76,19 @@ class DecisionLoop:
         deadline_s: float = 0.0,
         caa_params: CaaParams | None = None,
         caa_mode: Mode = "paper",
+        poses: PoseSource | None = None,
     ) -> None:
         """``offload``: the rule and the edge client (None: onboard only); ``deadline_s``:
         the safety bound per edge request, 0 = :data:`DEFAULT_EDGE_BOUND_S`; ``caa_mode``:
-        the paper's CAA or ours (:func:`navcore.steer.adjust`)."""
+        the paper's CAA or ours (:func:`navcore.steer.adjust`); ``poses``: telemetry, to
+        remember each grid with the pose it was seen from (without it no grids are kept
+        for the executor's closing check)."""
         self.camera, self.policy, self.streamer = camera, policy, streamer
         self.offload = offload
         self.deadline_s = deadline_s or DEFAULT_EDGE_BOUND_S
         self.caa_params = caa_params or CaaParams()
         self.caa_mode = caa_mode
+        self.poses = poses
         self.control = control
         self.period_s = 1.0 / decision_hz
         self.frame_max_age_s = frame_max_age_s
@@ -105,8 +115,8 @@ class DecisionLoop:
         # old grid fresh. The VLM executor's obstacle stop reads it, also while paused.
         self._occupancy: tuple[np.ndarray, float, float] | None = None
         self.monotonic: Callable[[], float] = time.monotonic
-        # The last grids with their capture times, also while paused: the executor's
-        # closing check (steer) reads them.
+        # The last grids with their capture times and the pose each was seen from, also
+        # while paused: the executor's closing check (steer) reads them.
         self._grids: tuple[Grid, ...] = ()
 
     def start_navigation(self) -> None:
@@ -165,7 +175,7 @@ class DecisionLoop:
         if decision is not None and decision.occupancy is not None:
             age_s = max(0.0, time.time() - frame.t_capture_s)  # a clock step: never < 0
             self._occupancy = (decision.occupancy, age_s, self.monotonic())
-            self._grids = remember(self._grids, decision.occupancy, frame.t_capture_s)
+            self._remember_grid(decision.occupancy, frame.t_capture_s)
         if decision is None or not self.navigating or self.paused:
             return
         try:
@@ -193,6 +203,21 @@ class DecisionLoop:
         self._unlogged.add(sent)
         sent.add_done_callback(lambda fut: self._log_decision(frame, decision, command, fut, extra))
 
+    def _remember_grid(self, occupancy: np.ndarray, t_capture_s: float) -> None:
+        # The pose when the reply came, not at capture: frames carry no pose, and the
+        # drone moves a latency's worth (≈ 0.1 m at 1 m/s) in between.
+        pose = self.poses.pose() if self.poses is not None else None
+        if pose is None or not all(map(math.isfinite, (pose.north_m, pose.east_m, pose.yaw_deg))):
+            self._grids = ()  # a grid with no pose cannot be laid over the next
+            return
+        heading, position = grid_pose(pose)
+        try:
+            self._grids = remember(self._grids, occupancy, t_capture_s, heading,
+                                   position_m=position)  # fmt: skip
+        except ValueError as exc:  # a non-finite grid: the check then has none
+            log.warning("occupancy grid not kept for the closing check: %s", exc)
+            self._grids = ()
+
     def latest_occupancy(self) -> tuple[np.ndarray, float] | None:
         """The newest occupancy grid received and its age (s, from its frame's capture),
         or None: what the VLM executor's obstacle stop checks primitives with."""
@@ -202,8 +227,9 @@ class DecisionLoop:
         return occupancy, age_s + max(0.0, self.monotonic() - received_at)
 
     def latest_grids(self) -> tuple[tuple[Grid, ...], float] | None:
-        """The last occupancy grids (capture times on the wall clock) and the wall time
-        now, or None: the executor's closing check (steer CAA) reads them."""
+        """The last occupancy grids (capture times on the wall clock, each with the
+        vehicle's pose, :func:`navcore.motion_stop.grid_pose`) and the wall time now, or
+        None: the executor's closing check (steer CAA) reads them."""
         return (self._grids, time.time()) if self._grids else None
 
     async def flush_log(self) -> None:

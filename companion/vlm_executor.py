@@ -20,10 +20,12 @@ occupancy grid the decision loop received from the edge — if it is fresh, youn
 ``depth_max_age_s`` (0.5 s) — is checked along the direction of the remaining motion. An
 obstacle inside CAA's stop distance there ends the move: the drone holds where it is and
 the result says the move was stopped by an obstacle at X m, so the model can choose
-another. Turns are never stopped; sideways, backward and vertical moves are outside the
-front camera's view and are not checked (the result says so). Without fresh depth (no
-edge, or the edge not asked for depth) there is no stop: logged once a session, and said
-in the result.
+another. With ``caa = "steer"`` the decision loop's last grids (each with the pose it was
+seen from) are read too, and the move also stops when something would enter the drone's
+box swept along it (:func:`navcore.motion_stop.swept_hit`). Turns are never stopped;
+sideways, backward and vertical moves are outside the front camera's view and are not
+checked (the result says so). Without fresh depth (no edge, or the edge not asked for
+depth) there is no stop: logged once a session, and said in the result.
 """
 
 from __future__ import annotations

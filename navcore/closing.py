@@ -183,6 +183,27 @@ def choose_speed(
     return int(np.argmax([h if h is not None else math.inf for h in hit_at]))
 
 
+def moving_points(
+    new_world: np.ndarray,
+    old_world: np.ndarray,
+    span_s: float,
+    pose: Pose,
+    params: ClosingParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(points, velocities), both (N, 2) in the body frame of ``pose``: the newest grid's
+    points ``new_world`` and their motion read against the older ``old_world`` (module
+    doc), with the readings already inside the drone's box dropped (NaN)."""
+    if span_s < params.min_span_s:
+        old_world = np.full_like(old_world, np.nan)  # no motion from a span this short
+    u_world = motions(new_world, old_world, span_s, params)
+    points, u = to_body(new_world, pose), to_body(u_world, pose, translate=False)
+    # A reading inside the box already is DEGAGE's growth term on a column an edge has
+    # just covered (it reads as touching), or a contact nothing can undo: not a target.
+    inside = (np.abs(points) <= params.box_half_m).all(axis=1)
+    points[inside] = np.nan
+    return points, u
+
+
 def react(
     new_world: np.ndarray,
     old_world: np.ndarray,
@@ -200,14 +221,7 @@ def react(
     newest grid's points ``new_world`` against the older ``old_world`` (module doc).
     ``v0_m_s``: the speed flown now; candidates: ``v_m_s``, ``slow_factor`` of it, a stop,
     a back-off at ``back_m_s``."""
-    if span_s < params.min_span_s:
-        old_world = np.full_like(old_world, np.nan)  # no motion from a span this short
-    u_world = motions(new_world, old_world, span_s, params)
-    points, u = to_body(new_world, pose), to_body(u_world, pose, translate=False)
-    # A reading inside the box already is DEGAGE's growth term on a column an edge has
-    # just covered (it reads as touching), or a contact nothing can undo: not a target.
-    inside = (np.abs(points) <= params.box_half_m).all(axis=1)
-    points[inside] = np.nan
+    points, u = moving_points(new_world, old_world, span_s, pose, params)
     v_ask = max(v_m_s, -params.back_m_s)
     candidates = [v_ask]
     for v in (slow_factor * v_ask, 0.0, -params.back_m_s):

@@ -7,10 +7,12 @@ the same check is made along the direction of the remaining motion: that directi
 the body frame, becomes the steering value whose occupancy window looks along it
 (``s = tan(bearing) / tan(HFOV / 2)``: image column of a pinhole camera), and the move is
 stopped when :func:`navcore.caa.window_risk` there is over ``t_high``. With our CAA
-(``steer``, :mod:`navcore.steer`) the last grids are passed too, and the move also stops
-when something closes in along it faster than the drone can stop from the move's speed:
-the same time-to-contact rule as in flight (a primitive is never steered into a gap: the
-model chose it, and a stop hands the choice back).
+(``steer``, :mod:`navcore.steer`) the last grids are passed too, remembered with the
+drone's pose at each (:func:`grid_pose`), and the move also stops when something would
+enter the drone's box if it flew on: the same swept-box rule as in flight
+(:mod:`navcore.closing`), with the box swept along the move's direction at the move's
+speed for the stopping time and the rule's horizon. A primitive is never slowed, steered
+into a gap or backed off: the model chose it, and a stop hands the choice back.
 
 The front camera sees only ±HFOV/2 around the heading: sideways, backward and vertical
 moves are outside its view and cannot be checked (``unseen``). Turns on the spot move
@@ -26,10 +28,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from navcore.caa import CaaParams, occupancy_window, window_risk
+from navcore import closing
+from navcore.caa import CaaParams, window_risk
 from navcore.degage import DegageParams, occupancy_clearance_m
 from navcore.pose import Pose
-from navcore.steer import Grid, SteerParams, closing_ttc, stopping_time_s
+from navcore.steer import Grid, SteerParams, grid_points, stopping_time_s
 
 Status = Literal["clear", "stop", "turn", "unseen", "no_depth"]
 MIN_MOVE_M = 0.1  # less horizontal motion left than this: nothing to check
@@ -48,7 +51,7 @@ class MotionCheck:
     bearing_deg: float | None = None
     risk: float | None = None
     obstacle_m: float | None = None
-    ttc_s: float | None = None  # steer: the time-to-contact along the motion, s
+    ttc_s: float | None = None  # steer: when flying on would first touch something, s
 
 
 def motion_in_body(pose: Pose, target: Pose) -> tuple[float, float, float]:
@@ -101,11 +104,38 @@ def check_motion(
     ttc = None
     if grids:
         sp = steer_params or SteerParams(degage=dg)
-        window = occupancy_window(s, len(occupancy), prm.drone_width_cols + 2 * sp.flank_cols)
-        ttc = closing_ttc(grids, window, sp)
-        if ttc is not None and ttc < stopping_time_s(speed_m_s, sp):
+        ttc = swept_hit(grids, pose, math.radians(bearing), speed_m_s, sp)
+        if ttc is not None:
             status = "stop"
     return MotionCheck(status, bearing, risk, occupancy_clearance_m(risk, dg), ttc)
+
+
+def grid_pose(pose: Pose) -> tuple[float, tuple[float, float]]:
+    """(heading rad, (x m, y m)) to remember a grid with (:func:`navcore.steer.remember`):
+    the swept-box frame is north (x), east (y), heading clockwise from north, as NED."""
+    return math.radians(pose.yaw_deg), (pose.north_m, pose.east_m)
+
+
+def swept_hit(
+    grids: Sequence[Grid],
+    pose: Pose,
+    bearing_rad: float,
+    speed_m_s: float,
+    params: SteerParams,
+) -> float | None:
+    """When (s) a surface of the last ``grids`` (remembered with :func:`grid_pose`), moving
+    as they show, would first be inside the drone's box if it flew on at ``speed_m_s``
+    along ``bearing_rad`` (body frame, right positive) from ``pose``; None when nothing
+    would be within the stopping time plus the rule's horizon."""
+    heading, (x, y) = grid_pose(pose)
+    new_world, old_world, span_s = grid_points(grids, params)
+    # The frame that looks along the motion: the box is swept along its x axis.
+    along = closing.Pose(x, y, heading + bearing_rad)
+    points, u = closing.moving_points(new_world, old_world, span_s, along, params.closing)
+    v = max(speed_m_s, 0.0)
+    t_end = stopping_time_s(v, params) + params.closing.horizon_s
+    return closing.first_hit(points, u, v, v, 0.0, t_end, params.reaction_s, params.brake_m_s2,
+                             params.closing)  # fmt: skip
 
 
 def stop_result(check: MotionCheck) -> dict[str, Any]:

@@ -18,8 +18,8 @@ grid (DEGAGE's, column 0 = left) and adds two things:
   :func:`navcore.closing.react` lays the oldest grid's surface points over the newest's,
   reads each point's motion, and sweeps the drone's box along its arc for the asked speed,
   half of it, a stop and a back-off; the first that nothing enters is flown (``closing``).
-  :func:`closing_ttc` (time-to-contact from the grids' clearance, the first rule) is kept
-  for the VLM primitives' obstacle stop (:mod:`navcore.motion_stop`).
+  The VLM primitives' obstacle stop (:mod:`navcore.motion_stop`) sweeps the same box
+  along the move (:func:`grid_points`).
 
 :func:`adjust` is the one entry point: the companion's decision loop, the edge and the
 simulated-time flights call it, for either mode, and record the branch that acted.
@@ -34,7 +34,6 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 # Through the module: the paper's functions stay the one place Algorithm 2 lives.
 from navcore import caa as paper
@@ -64,24 +63,20 @@ class SteerParams:
     gap_speed: float = 0.5
     history: int = 4  # grids kept (0.3 s at 10 Hz)
     history_max_age_s: float = 1.0
-    min_span_s: float = 0.05  # shorter spans give no closing rate
-    neighbour_cols: int = 4
-    flank_cols: float = 20.0  # closing_ttc's window widening (the VLM primitives' stop)
     brake_m_s2: float = 3.0  # under the vehicle's 4 m/s² (MPC_ACC_HOR)
     reaction_s: float = 0.3  # a decision period plus the frame-to-setpoint latency
     degage: DegageParams = field(default_factory=DegageParams)
     closing: ClosingParams = field(default_factory=ClosingParams)
 
     def __post_init__(self) -> None:
-        for name in ("margin_cols", "max_offset_cols", "hysteresis_cols", "flank_cols",
-                     "min_span_s", "reaction_s"):  # fmt: skip
+        for name in ("margin_cols", "max_offset_cols", "hysteresis_cols", "reaction_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
         if not 0.0 < self.gap_speed <= 1.0:
             raise ValueError(f"gap_speed must be in (0, 1], got {self.gap_speed}")
-        if self.history < 2 or self.neighbour_cols < 0:
-            raise ValueError("history must be >= 2 and neighbour_cols >= 0")
+        if self.history < 2:
+            raise ValueError("history must be >= 2")
         if not (math.isfinite(self.brake_m_s2) and self.brake_m_s2 > 0.0):
             raise ValueError(f"brake_m_s2 must be positive, got {self.brake_m_s2}")
         if not (math.isfinite(self.history_max_age_s) and self.history_max_age_s > 0.0):
@@ -152,28 +147,6 @@ def _col_angle(col: np.ndarray | float, width: int, f: float) -> np.ndarray:
 
 def _angle_col(angle: float, width: int, f: float) -> float:
     return width / 2.0 + f * math.tan(angle)
-
-
-def closing_ttc(grids: Sequence[Grid], window: slice, params: SteerParams) -> float | None:
-    """The smallest time-to-contact (s) in ``window`` of the newest grid, from the oldest
-    grid at least ``min_span_s`` older (module doc); None when nothing closes in."""
-    if len(grids) < 2:
-        return None
-    new, old = grids[-1], grids[0]
-    span = new.t_s - old.t_s
-    width = len(new.clearance_m)
-    if span < params.min_span_s or len(old.clearance_m) != width:
-        return None
-    old_c = _turned(old, new.heading_rad, params)  # the heading changed meanwhile
-    m = params.neighbour_cols
-    padded = np.pad(old_c, m, constant_values=np.inf)
-    nearest_then = sliding_window_view(padded, 2 * m + 1).min(axis=1)
-    c = new.clearance_m[window]
-    rate = (nearest_then[window] - c) / span
-    closing = (rate > 1e-6) & np.isfinite(rate) & (c < params.degage.d_low_m)
-    if not closing.any():
-        return None
-    return float(np.min(c[closing] / rate[closing]))
 
 
 def remember(
@@ -311,16 +284,10 @@ def adjust(
     return CaaStep(out, branch, risk, s_fly, ttc)
 
 
-def _collision_course(
-    grids: Sequence[Grid],
-    pose: Pose,
-    v0_m_s: float,
-    v_m_s: float,
-    state: ControlState,
-    control: ControlParams,
-    params: SteerParams,
-) -> tuple[float, float | None]:
-    """:func:`navcore.closing.react` on the newest grid against the oldest one kept."""
+def grid_points(grids: Sequence[Grid], params: SteerParams) -> tuple[np.ndarray, np.ndarray, float]:
+    """(newest grid's points, oldest kept grid's points, both world (W, 2), the time
+    between them, s): what :func:`navcore.closing.moving_points` reads motion from.
+    The oldest grid is all NaN when there is only one grid or their widths differ."""
     new = grids[-1]
     pts = body_points(new.clearance_m if new.settled_m is None else new.settled_m,
                       params.degage)  # fmt: skip
@@ -331,8 +298,22 @@ def _collision_course(
     old_pts[(np.abs(old_pts) <= params.closing.box_half_m).all(axis=1)] = np.nan
     if old is new or len(old.clearance_m) != len(new.clearance_m):
         old_pts = np.full_like(pts, np.nan)
-    new_world = to_world(pts, pose)
+    new_world = to_world(pts, Pose(new.x_m, new.y_m, new.heading_rad))
     old_world = to_world(old_pts, Pose(old.x_m, old.y_m, old.heading_rad))
+    return new_world, old_world, new.t_s - old.t_s
+
+
+def _collision_course(
+    grids: Sequence[Grid],
+    pose: Pose,
+    v0_m_s: float,
+    v_m_s: float,
+    state: ControlState,
+    control: ControlParams,
+    params: SteerParams,
+) -> tuple[float, float | None]:
+    """:func:`navcore.closing.react` on the newest grid against the oldest one kept."""
+    new_world, old_world, span_s = grid_points(grids, params)
     yaw_rate = paper.velocity_command(state, control).yaw_rate_rad_s
-    return react(new_world, old_world, new.t_s - old.t_s, pose, v0_m_s, v_m_s, control.alpha,
+    return react(new_world, old_world, span_s, pose, v0_m_s, v_m_s, control.alpha,
                  yaw_rate, params.reaction_s, params.brake_m_s2, params.closing)  # fmt: skip

@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from navcore.caa import CaaParams
 from navcore.degage import DegageParams, occupancy_clearance_m, risk_floor
-from navcore.motion_stop import bearing_steer, check_motion, motion_in_body, stop_result
+from navcore.motion_stop import (
+    bearing_steer,
+    check_motion,
+    grid_pose,
+    motion_in_body,
+    stop_result,
+)
 from navcore.pose import Pose
+from navcore.steer import remember
 
 W = 200
 START = Pose(0.0, 0.0, -2.0, 90.0)  # facing east
@@ -121,3 +131,57 @@ async def test_issue27_the_grid_ages_on_the_monotonic_clock_not_the_wall_clock(m
     latest = loop.latest_occupancy()
     assert latest is not None and latest[1] == pytest.approx(2.0, abs=0.2)
     assert executor._fresh_occupancy() is None  # too old for the obstacle stop
+
+
+# steer: the swept-box rule along the move, on grids remembered with the pose seen from.
+
+
+def seen_from(pose: Pose, occs: list[np.ndarray], dt_s: float = 0.1) -> tuple:
+    grids: tuple = ()
+    heading, position = grid_pose(pose)
+    for k, occ in enumerate(occs):
+        grids = remember(grids, occ, dt_s * k, heading, position_m=position)
+    return grids
+
+
+def ahead(pose: Pose, metres: float) -> Pose:
+    yaw = math.radians(pose.yaw_deg)
+    return replace(pose, north_m=pose.north_m + metres * math.cos(yaw),
+                   east_m=pose.east_m + metres * math.sin(yaw))  # fmt: skip
+
+
+@pytest.mark.parametrize("pose", [START, Pose(10.0, -5.0, -2.0, 217.0)])
+def test_a_cart_coming_head_on_stops_the_move_a_still_wall_there_does_not(pose):
+    # Just past the paper's stop distance (3.5 m): the paper's rule lets both moves fly.
+    cart = [grid(slice(90, 110), wall_at(d)) for d in (4.0, 3.85, 3.7, 3.55)]  # 1.5 m/s
+    still = [grid(slice(90, 110), wall_at(3.55))] * 4
+    target = ahead(pose, 3.0)
+    assert check_motion(pose, target, cart[-1]).status == "clear"
+    hit = check_motion(pose, target, cart[-1], grids=seen_from(pose, cart), speed_m_s=0.8)
+    assert hit.status == "stop"
+    # Closing at 2.3 m/s, the box's front and the cart's face meet 1.35 s on (0.1 s steps).
+    assert hit.ttc_s == pytest.approx(1.4)
+    calm = check_motion(pose, target, still[-1], grids=seen_from(pose, still), speed_m_s=0.8)
+    assert calm.status == "clear" and calm.ttc_s is None
+
+
+def walker(direction: float) -> list[np.ndarray]:
+    """A 0.4 m wide walker 1.5 m ahead, crossing at 1.2 m/s (negative: right to left)."""
+    occs = []
+    for k in range(4):
+        y = (1.2 if direction < 0 else 0.9) + direction * 1.2 * 0.1 * k
+        lo, hi = (round(100 + 100 * (y + e) / 1.5) for e in (-0.2, 0.2))
+        occs.append(grid(slice(lo, min(hi, W)), wall_at(1.5)))
+    return occs
+
+
+def test_a_walker_crossing_onto_the_moves_path_stops_it_one_walking_away_does_not():
+    start = Pose(0.0, 0.0, -2.0, 0.0)
+    target = ahead(start, 3.0)
+    towards, away = walker(-1.0), walker(+1.0)
+    assert check_motion(start, target, towards[-1]).status == "clear"  # off the window
+    onto = check_motion(start, target, towards[-1], grids=seen_from(start, towards),
+                        speed_m_s=0.8)  # fmt: skip
+    assert onto.status == "stop" and onto.ttc_s is not None
+    off = check_motion(start, target, away[-1], grids=seen_from(start, away), speed_m_s=0.8)
+    assert off.status == "clear"

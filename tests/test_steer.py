@@ -16,8 +16,9 @@ from navcore.steer import (
     adjust,
     check_mode,
     clearance_of,
-    closing_ttc,
     find_gap,
+    grid_points,
+    remember,
     stopping_time_s,
 )
 
@@ -258,5 +259,9 @@ def test_steer_stops_only_where_no_gap_exists(occ, s, p):
         assert out.risk > CP.t_high
 
 
-def test_closing_needs_two_grids_apart_in_time():
-    assert closing_ttc([], slice(0, 10), SP) is None
+def test_one_grid_gives_no_older_points_to_read_motion_from():
+    occ = np.zeros(200, np.float32)
+    occ[90:110] = float(risk_floor(np.array([3.0]), DegageParams())[0])
+    (only,) = remember((), occ, 0.0, params=SP)
+    new_world, old_world, span_s = grid_points((only,), SP)
+    assert np.isfinite(new_world[95]).all() and np.isnan(old_world).all() and span_s == 0.0

@@ -71,7 +71,7 @@ async def test_decision_log_records_the_branch_that_acted(tmp_path, mode, branch
     streamer = SetpointStreamer(RecordingSink(), 50.0, fly_while_fresh(0.3))
     log = DecisionLog(tmp_path / "d.jsonl")
     loop = DecisionLoop(Camera2(), GridPolicy(), streamer, ControlParams(), 20.0, 0.5, log,
-                        ServiceNotifier(), caa_mode=mode)  # fmt: skip
+                        ServiceNotifier(), caa_mode=mode, poses=Vehicle(START))  # fmt: skip
     loop.start_navigation()
     tasks = [asyncio.create_task(loop.run()), asyncio.create_task(streamer.run())]
     await asyncio.sleep(0.4)
@@ -85,7 +85,24 @@ async def test_decision_log_records_the_branch_that_acted(tmp_path, mode, branch
     # The double's wall does not move in the image while the drone turns toward the gap:
     # read against the turn, it seems to close in.
     assert {r["caa_branch"] for r in rows} <= {branch, "closing"}
-    assert loop.latest_grids() is not None
+    grids, _ = loop.latest_grids()
+    assert grids[-1].heading_rad == 0.0 and (grids[-1].x_m, grids[-1].y_m) == (0.0, 0.0)
+
+
+async def test_the_loop_keeps_no_grids_for_the_executor_without_a_pose(tmp_path):
+    streamer = SetpointStreamer(RecordingSink(), 50.0, fly_while_fresh(0.3))
+    loop = DecisionLoop(Camera2(), GridPolicy(), streamer, ControlParams(), 20.0, 0.5,
+                        DecisionLog(tmp_path / "d.jsonl"), ServiceNotifier(), caa_mode="steer",
+                        poses=Vehicle(None))  # fmt: skip
+    loop.start_navigation()
+    tasks = [asyncio.create_task(loop.run()), asyncio.create_task(streamer.run())]
+    await asyncio.sleep(0.3)
+    for t in tasks:
+        t.cancel()
+    await asyncio.sleep(0.05)
+    await loop.flush_log()
+    assert loop.latest_occupancy() is not None  # the paper's stop still has its grid
+    assert loop.latest_grids() is None
 
 
 @pytest.mark.parametrize(("mode", "branch"), [("paper", "stop"), ("steer", "gap")])
@@ -114,10 +131,9 @@ def test_edge_command_carries_the_branch(mode, branch):
 
 def test_motion_stop_reads_what_closes_in_with_steer_only():
     grids = ()
-    for k in range(4):  # a walker crossing in from the right at 5 m, 10 columns a frame
-        lo = 150 - 10 * k
-        occ = wall(5.0, slice(lo, lo + 10))
-        grids = remember(grids, occ, 0.1 * k)
+    for k, d in enumerate([4.0, 3.85, 3.7, 3.55]):  # a cart coming head-on at 1.5 m/s
+        occ = wall(d, slice(90, 110))
+        grids = remember(grids, occ, 0.1 * k)  # START: heading 0 at the origin
     target = replace(START, north_m=3.0)
     paper = check_motion(START, target, occ)
     steer = check_motion(START, target, occ, grids=grids, speed_m_s=0.8)
@@ -126,7 +142,7 @@ def test_motion_stop_reads_what_closes_in_with_steer_only():
 
 
 class ClosingDepth:
-    """A fake decision loop: its last grids show a cart coming head-on."""
+    """A fake decision loop: its last grids show a cart coming head-on at 3 m/s."""
 
     def latest_occupancy(self):
         return wall(4.0, slice(90, 110)), 0.05
@@ -134,7 +150,7 @@ class ClosingDepth:
     def latest_grids(self):
         now = 10.0
         grids = ()
-        for k, d in enumerate([7.0, 6.0, 5.0, 4.0]):
+        for k, d in enumerate([4.9, 4.6, 4.3, 4.0]):
             grids = remember(grids, wall(d, slice(90, 110)), now - 0.3 + 0.1 * k)
         return grids, now
 

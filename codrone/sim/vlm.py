@@ -22,7 +22,7 @@ of a move, the newest frame's occupancy from the flight's own depth source
 for ``navnet+depth`` and for scheduled flights) is checked along the direction of the
 remaining motion; an obstacle inside the stop distance ends the move where the drone is,
 and the result says so. With our CAA (``caa_mode="steer"``) the move also stops when
-something closes in along it faster than the drone can stop (the rule the flight's own
+something would enter the drone's box swept along the move (the rule the flight's own
 CAA and the companion's executor use: :func:`navcore.motion_stop.check_motion`). A flight
 without a depth source (``navnet``, ``expert``, …) has no stop: its results say so.
 """
@@ -47,7 +47,7 @@ from codrone.vlm.standin_pilot import MapPilot
 from navcore.decision import NavDecision
 from navcore.degage import DegageParams, DegageState, degage
 from navcore.invocation import InvocationParams, InvocationStrategy, Observation, risk_ahead
-from navcore.motion_stop import UNSEEN_NOTE, MotionCheck, check_motion, stop_result
+from navcore.motion_stop import UNSEEN_NOTE, MotionCheck, check_motion, grid_pose, stop_result
 from navcore.pose import Pose, off_target, primitive_timeout_s
 from navcore.steer import Grid, remember
 from sitl_bridge.camera import Frame
@@ -174,7 +174,9 @@ class SimExecutor:
         if self.caa_mode != "steer" or occ is None or frame is None:
             return check_motion(pose, target, occ)
         if frame.seq != self._grid_seq:
-            self._grids = remember(self._grids, occ, frame.t_capture_s - self.t0)
+            heading, position = grid_pose(pose)
+            self._grids = remember(self._grids, occ, frame.t_capture_s - self.t0, heading,
+                                   position_m=position)  # fmt: skip
             self._grid_seq = frame.seq
         return check_motion(pose, target, occ, grids=self._grids, speed_m_s=self.params.speed_m_s)
 
