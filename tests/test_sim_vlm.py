@@ -164,3 +164,23 @@ def test_each_flight_stops_on_its_own_policys_depth_source():
     standin = session_depth(PolicyPipeline(make_sim_policy("navnet+depth")))
     assert standin is not None and not standin.backend.needs_truth  # the stand-in network
     assert session_depth(PolicyPipeline(make_sim_policy("navnet"))) is None
+
+
+def test_the_timeline_marks_each_session_with_its_trigger_and_the_decision_that_fired_it():
+    world = straight_world(120.0, obstacles=(BLOCK,))
+    vlm = SimVlm(world, "none", SimVlmParams(), seed=1)
+    timeline: list = []
+    try:
+        record = fly(world, StopBeforeObstacles(), ControlParams(v_max_m_s=1.5),
+                     time_limit_s=60.0, vlm=vlm, timeline=timeline)  # fmt: skip
+    finally:
+        vlm.close()
+    sessions = [r for r in timeline if r.action == "vlm-session"]
+    assert len(sessions) == record.vlm_sessions >= 1
+    assert {r.vlm_trigger for r in sessions} <= set(record.vlm_triggers)
+    assert all(r.vlm_trigger is None for r in timeline if r.action != "vlm-session")
+    first = sessions[0]
+    # The row holds the decision that fired it (NavNet's p at the block) and the session's
+    # end: the hover lasts --vlm-hover (5 s) of simulated time.
+    assert first.p == 1.0 and first.t_flown_s - first.t_capture_s >= 5.0 - 0.05
+    assert sum(r.action != "vlm-session" for r in timeline) == record.decisions

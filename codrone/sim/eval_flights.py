@@ -194,6 +194,7 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
             _REGISTRY_NAME[name], job["nav_runtime"], job.get("depth_model", "standin")
         )
     vlm = _sim_vlm(job["vlm"], world, job["seed"], job["vlm_options"])
+    timeline: list | None = [] if job.get("timeline") else None
     try:
         if job.get("record"):
             from codrone.record.sim import fly_policy_recorded
@@ -205,11 +206,14 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         else:
             record = fly(world, policy, control, time_limit_s=job["time_limit"],
                          decision_latency_s=job["latency_ms"] / 1e3, vlm=vlm,
-                         caa_mode=job.get("caa", "paper"))  # fmt: skip
+                         caa_mode=job.get("caa", "paper"), timeline=timeline)  # fmt: skip
     finally:
         if vlm is not None:
             vlm.close()
-    return {"policy_arg": name, **record.to_dict(), **_sessions(vlm)}
+    out = {"policy_arg": name, **record.to_dict(), **_sessions(vlm)}
+    if timeline is not None:
+        out["timeline"] = [asdict(d) for d in timeline]
+    return out
 
 
 def run_flights(
@@ -353,8 +357,9 @@ def run_eval_cli(args: argparse.Namespace) -> int:
             for run in result["runs"]:
                 for rec in run["records"]:
                     for d in rec.pop("timeline", []):
-                        fh.write(json.dumps({"scheduler": rec["scheduler"], "trace": rec["trace"],
-                                             "seed": rec["seed"], **d}) + "\n")  # fmt: skip
+                        fh.write(json.dumps({"policy": rec["policy"], "scheduler": rec["scheduler"],
+                                             "trace": rec["trace"], "seed": rec["seed"], **d})
+                                 + "\n")  # fmt: skip
         print(f"timeline written to {timeline_path}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

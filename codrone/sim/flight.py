@@ -35,6 +35,7 @@ import numpy as np
 from codrone.sim.pipeline import Outcome, Pipeline, PolicyPipeline
 from navcore import caa
 from navcore.frame import CameraFrame
+from navcore.invocation import risk_ahead
 from navcore.qon import QonMeter
 from navcore.scheduler import Action, Scheduler, StateTracker
 from navcore.steer import CaaState, check_mode
@@ -121,6 +122,9 @@ class DecisionInfo:
     depth_used: bool = False  # the flown decision had a depth map (DEGAGE occupancy)
     quality: int = 0  # the JPEG quality the frame crossed the link at; 0: not sent
     caa_branch: str = "follow"  # CAA's branch: follow, gap, slow, closing, stop
+    # The invocation strategy's reading of the depth map (navcore.invocation.risk_ahead)
+    risk_ahead: float | None = None
+    vlm_trigger: str | None = None  # on a "vlm-session" row: the trigger that started it
 
 
 def to_camera_frame(frame: Frame) -> CameraFrame:
@@ -310,7 +314,15 @@ class SimFlight:
         trigger = self.vlm.observe(self.t, d, self.truth.position_ned) if self.vlm else None
         if trigger is not None:
             self._vlm_session(trigger)
-            return None if self.sim.done else self.decide_after_session()
+            if self.sim.done:
+                return None
+            after = self.decide_after_session(trigger)
+            # The session's row carries the decision that fired it (not flown: the session
+            # took over), so a log shows what the trigger read.
+            ahead = None if d.occupancy is None else risk_ahead(d.occupancy)
+            return None if after is None else replace(
+                after, t_capture_s=tc, e2e_s=out.e2e_s, s=d.s, p=d.p,
+                depth_used=d.occupancy is not None, risk_ahead=ahead)  # fmt: skip
         step = caa_adjust(self.caa_mode, replace(self.caa_state, control=self.state), d.s, d.p,
                           d.occupancy, tc, self.control, self.caa_params)  # fmt: skip
         self.caa_state, self.state = step.state, step.state.control
@@ -332,9 +344,10 @@ class SimFlight:
         self.fallbacks += out.reason is not None
         w = self.tracker.w_mbit_s
         sent = out.action.quality if out.action.where == "edge" else 0
+        ahead = None if d.occupancy is None else risk_ahead(d.occupancy)
         info = DecisionInfo(tc, self.t, out.e2e_s, out.where, out.action.label, out.reason,
                             d.s, d.p, x, x >= self.qon.eps_m, w, d.occupancy is not None,
-                            sent, step.branch)  # fmt: skip
+                            sent, step.branch, ahead)  # fmt: skip
         self._wait_for_frame(self.t)
         self._read_bandwidth()
         return info
@@ -355,12 +368,14 @@ class SimFlight:
         self.state, self.caa_state = caa.ControlState(), CaaState()
         self.sim.vehicle.set_velocity_body(0.0, 0.0, 0.0, 0.0)
 
-    def decide_after_session(self) -> DecisionInfo | None:
-        """After a VLM session: wait for a fresh frame; the next decision is the caller's."""
+    def decide_after_session(self, trigger: str | None = None) -> DecisionInfo | None:
+        """After a VLM session: wait for a fresh frame; the next decision is the caller's.
+        The row says the session ran (``t_flown_s``: when it ended), and which ``trigger``
+        started it."""
         self._wait_for_frame(self.t)
         self._read_bandwidth()
         return DecisionInfo(self.t, self.t, 0.0, "vlm", "vlm-session", None, 0.0, 0.0,
-                            math.inf, True, self.tracker.w_mbit_s)  # fmt: skip
+                            math.inf, True, self.tracker.w_mbit_s, vlm_trigger=trigger)  # fmt: skip
 
     def record(self, policy: str, scheduler: str = "", trace: str = "") -> FlightRecord:
         e2e_ms = np.array(self.e2e) * 1e3 if self.e2e else np.zeros(1)
@@ -438,13 +453,15 @@ def fly(
     caa_params: caa.CaaParams | None = None,
     vlm: SimVlm | str | None = None,
     caa_mode: str = "paper",
+    timeline: list[DecisionInfo] | None = None,
 ) -> FlightRecord:
     """Fly a plain ``policy`` (onboard, a fixed ``decision_latency_s``, 0 by default)
     through ``world`` for up to ``time_limit_s`` sim seconds. A policy with an
     ``observe(truth)`` method (the privileged expert) gets the ground truth first.
     ``vlm`` (:class:`codrone.sim.vlm.SimVlm`, or its mode by name: ``"standin"``, or
     ``"hover"`` / ``"none"`` for the paper's ablation; ``"off"`` or None for no module)
-    watches every flown decision and, on a trigger, runs a session in simulated time."""
+    watches every flown decision and, on a trigger, runs a session in simulated time.
+    ``timeline`` collects every decision when given."""
     if decision_latency_s < 0.0:
         raise ValueError("decision_latency_s must be >= 0")
     if isinstance(vlm, str):
@@ -454,7 +471,7 @@ def fly(
         try:
             return fly(world, policy, control, time_limit_s, decision_hz, decision_latency_s,
                        altitude_m, sim_config, stop_window_s, stop_progress_m, caa_params,
-                       owned, caa_mode)  # fmt: skip
+                       owned, caa_mode, timeline)  # fmt: skip
         finally:
             if owned is not None:
                 owned.close()
@@ -463,8 +480,9 @@ def fly(
                    stop_window_s, stop_progress_m, caa_params,
                    observe=getattr(policy, "observe", None), vlm=vlm,
                    caa_mode=caa_mode) as flight:  # fmt: skip
-        while flight.decide(None) is not None:
-            pass
+        while (info := flight.decide(None)) is not None:
+            if timeline is not None:
+                timeline.append(info)
         rec = flight.record(policy.name)
     return rec
 
