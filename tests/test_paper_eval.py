@@ -3,6 +3,7 @@ store, local and Ray execution, claims, and the report (with the checked-in --qu
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -28,7 +29,9 @@ from codrone.paper_eval.store import ResultStore, code_version
 
 ALL_KEYWORDS = frozenset({"world", "policy", "control", "time_limit_s", "decision_hz",
                           "scheduler", "vlm", "trace", "rtt_ms", "profile", "edge_profile",
-                          "deadline_ms", "vlm_pilot"})  # fmt: skip
+                          "deadline_ms", "vlm_pilot", "vlm_stall", "caa_mode",
+                          "depth_model"})  # fmt: skip
+BROAD2 = "standin:edge/weights/standin_depth_broad2.onnx"
 LATENCY = {"profile": "jetson-nano", "edge_profile": "gpu-workstation", "deadline_ms": 250.0}
 
 
@@ -98,12 +101,18 @@ def test_every_method_flies_here_and_only_when_the_flight_takes_what_it_names():
     codrone = [s for s in specs if s.method == "codrone"]
     assert {s.trace for s in codrone} == set(cfg.grid.traces)
     assert codrone[0].fly_keywords() == {"scheduler": "a2c", "vlm": "standin", "rtt_ms": 40.0,
-                                         "trace": codrone[0].trace, **LATENCY}  # fmt: skip
+                                         "trace": codrone[0].trace, "caa_mode": "steer",
+                                         "depth_model": BROAD2, **LATENCY}  # fmt: skip
+    faithful = [s for s in specs if s.method == "codrone-paper"][0].fly_keywords()
+    assert faithful["scheduler"] == "a2c-paper" and faithful["vlm_stall"] is False
+    assert "caa_mode" not in faithful and faithful["depth_model"] == BROAD2
+    assert cfg.claim_roles() == {"codrone": "codrone-paper", "codrone-novlm": "codrone-paper-novlm"}
     mappilot = [s for s in specs if s.method == "codrone-mappilot"]  # the upper bound's row
     assert mappilot and mappilot[0].fly_keywords()["vlm_pilot"] == "map"
     assert "vlm_pilot" not in codrone[0].fly_keywords()  # CoDrone: the perception pilot
     local = [s for s in specs if s.method == "local"]  # scheduled, but no link: no trace axis
-    assert all(s.trace is None and s.fly_keywords() == {"scheduler": "local", **LATENCY}
+    assert all(s.trace is None and s.fly_keywords() == {"scheduler": "local",
+                                                        "depth_model": BROAD2, **LATENCY}
                for s in local)  # fmt: skip
     navnet = [s for s in specs if s.method == "navnet"]
     assert len(navnet) == 2 * len(cfg.grid.speeds_m_s) * len(cfg.grid.seeds)
@@ -116,7 +125,8 @@ def test_every_method_flies_here_and_only_when_the_flight_takes_what_it_names():
     reasons = {s.what: s.reason for s in skipped}
     assert "`scheduler`" in reasons["codrone"] and "world mixed" in reasons
     # ... and one whose scheduler names differ says which it has.
-    other = Capabilities(ALL_KEYWORDS, ("medium", "mixed"), here.policies, ("a2c", "local"))
+    other = Capabilities(ALL_KEYWORDS, ("medium", "mixed"), here.policies,
+                         ("a2c", "a2c-paper", "local"))  # fmt: skip
     _, skipped = expand(cfg, cfg.grid, other)
     assert {s.what for s in skipped} == {"adadrone", "offload", "offload-nodepth"}
     assert "no scheduler 'adadrone'" in {s.what: s.reason for s in skipped}["adadrone"]
@@ -213,7 +223,7 @@ def test_quick_runs_every_method_end_to_end_and_a_second_run_flies_nothing(tmp_p
     argv = ["eval", "paper", "--quick", "--out", str(out), "--workers", "1", "--nav-runs", "3",
             "--no-progress"]  # fmt: skip
     assert main(argv) == 0
-    assert "9 flown" in capsys.readouterr().out  # the eight methods and the case study
+    assert "11 flown" in capsys.readouterr().out  # the ten methods and the case study
     report = (out / "report.md").read_text()
     assert "not available yet" not in report and "AdaDrone" in report
     for png in ("distance_by_speed", "qon_by_speed", "qon_by_bandwidth", "latency_by_bandwidth",
@@ -240,7 +250,7 @@ def test_ray_flies_the_same_flights_into_the_store(tmp_path, capsys):
     argv = ["eval", "paper", "--quick", "--config", str(config), "--out", str(out),
             "--workers", "2", "--ray", "local", "--nav-runs", "3", "--no-progress"]  # fmt: skip
     assert main(argv) == 0
-    assert "9 flown" in capsys.readouterr().out
+    assert "11 flown" in capsys.readouterr().out
     # Under the keys a local run uses: either way fills one store.
     cfg = load_config(config)
     specs, _ = expand(cfg, cfg.quick, capabilities.detect())
@@ -254,20 +264,22 @@ def _fake_records(cfg) -> list[dict]:
     recs = []
     later = Capabilities(ALL_KEYWORDS, ("medium", "mixed"), capabilities.detect().policies)
     specs, _ = expand(cfg, cfg.quick, later)
-    base = {"adadrone": 100, "codrone-novlm": 150, "local": 110, "offload": 130,
-            "offload-nodepth": 90, "codrone": 170, "navnet": 120, "oracle": 160}  # fmt: skip
+    base = {"adadrone": 100, "codrone-paper-novlm": 150, "local": 110, "offload": 130,
+            "offload-nodepth": 90, "codrone-paper": 170, "navnet": 120, "oracle": 160,
+            "codrone-novlm": 160, "codrone": 180}  # fmt: skip
     for spec in [s for s in specs if s.world == "medium"]:
         d = base[spec.method] + spec.seed % 7
         result = {"distance_m": float(d), "end_reason": "time_limit", "qon": d / 200,
                   "duration_s": 20.0, "decisions": 200, "wall_s": 1.0,
                   "e2e_latency_ms": {"mean": 300 - d, "min": 100 - d / 2, "max": 500 + d},
-                  "actions": [1, 2], "vlm_sessions": int(spec.method == "codrone")}  # fmt: skip
+                  "actions": [1, 2],
+                  "vlm_sessions": int(spec.method in ("codrone", "codrone-paper"))}  # fmt: skip
         recs.append({"key": flight_key(spec, code_version()), "code_version": code_version(),
                      "spec": spec.to_dict(), "result": result})  # fmt: skip
     timeline = [{"t_s": t / 10, "bandwidth_mbps": 2 + math.sin(t / 30), "placement": t % 50 > 25,
                  "compression": 0.9, "p": 0.1, "depth_used": t % 7 == 0, "s": 0.0}
                 for t in range(200)]  # fmt: skip
-    cs = FlightSpec("codrone", "navnet", "medium", 4000, 1.5, 20.0, 10.0, "bw4", (), True)
+    cs = FlightSpec("codrone-paper", "navnet", "medium", 4000, 1.5, 20.0, 10.0, "bw4", (), True)
     recs.append({"key": "cs", "code_version": code_version(), "spec": cs.to_dict(),
                  "result": {**recs[0]["result"], "timeline": timeline}})  # fmt: skip
     return recs
@@ -289,6 +301,11 @@ def test_the_report_draws_every_figure_once_every_method_has_flights(tmp_path):
     assert claims["vs-adadrone-mean"]["ours"] == pytest.approx(50.0)
     assert claims["latency-mean-min"]["verdict"] == HOLDS  # codrone 170 m -> lower latency
     assert claims["vlm-bw-all"]["verdict"] == HOLDS
+    assert "Judged on `codrone-paper`" in report
+    # The second table puts ours in CoDrone's place: its ablation flies 160 m, AdaDrone 100.
+    ours = {c["id"]: c for c in json.loads((tmp_path / "claims_ours.json").read_text())}
+    assert ours["vs-adadrone-mean"]["ours"] == pytest.approx(60.0)
+    assert "## Where our CoDrone stands against each claim" in report
 
 
 def test_claims_compare_cells_and_say_not_measured_when_a_method_is_missing():
@@ -423,3 +440,31 @@ def test_a_stored_claims_table_is_judged_again_by_the_gain_rule(tmp_path, capsys
     path.write_text("{not json")
     bad = subprocess.run([*tool, str(path)], capture_output=True, text=True)
     assert bad.returncode == 2 and "not a claims table" in bad.stderr
+
+
+def test_depth_model_picks_the_depth_network_on_both_routes(monkeypatch):
+    import codrone.sim.assisted
+    import edge.depth.registry
+    from codrone.paper_eval.flight import fly_spec
+
+    real, asked = edge.depth.registry.make_backend, []
+
+    def recording(spec):
+        asked.append(spec)
+        return real(spec)
+
+    monkeypatch.setattr(edge.depth.registry, "make_backend", recording)
+    monkeypatch.setattr(codrone.sim.assisted, "make_backend", recording)
+    broad2 = "standin:edge/weights/standin_depth_broad2.onnx"
+    scheduled = FlightSpec("o", "navnet", "medium", 4000, 2.0, 1.0, 10.0, "bw1",
+                           (("depth_model", broad2), ("scheduler", "offload")))  # fmt: skip
+    res = fly_spec(scheduled.to_dict())
+    assert res["actions"].get("edge+depth@q95", 0) > 0
+    plain = FlightSpec("d", "navnet+depth", "medium", 4000, 2.0, 0.5, 10.0, None,
+                       (("depth_model", broad2),))  # fmt: skip
+    fly_spec(plain.to_dict())
+    assert asked == [broad2, broad2]
+    # A method naming it is flown (the evaluator reads the keyword itself), and it is
+    # part of the flight's key: another depth network is another flight.
+    assert "depth_model" in capabilities.detect().fly_parameters
+    assert flight_key(plain, "v") != flight_key(replace(plain, options=()), "v")

@@ -30,7 +30,10 @@ PROVIDED_BY = {"scheduler": "the A2C scheduler", "trace": "the latency model and
                "vlm_pilot": "the VLM module"}  # fmt: skip
 # Keywords the scheduled route reads (the rest of a spec's keywords go to fly()).
 SCHEDULED_KEYWORDS = ("scheduler", "trace", "rtt_ms", "profile", "edge_profile", "deadline_ms",
-                      "vlm", "vlm_stall", "vlm_pilot", "caa_mode")  # fmt: skip
+                      "vlm", "vlm_stall", "vlm_pilot", "caa_mode", "depth_model")  # fmt: skip
+# Keywords the evaluator reads itself on either route to build the policy or pipeline, not
+# passed to fly(): ``depth_model``, the depth network's spec (edge.depth.registry).
+BUILD_KEYWORDS = ("depth_model",)
 
 
 @dataclass(frozen=True)
@@ -56,7 +59,7 @@ def detect() -> Capabilities:
     from sitl_bridge import world
 
     kinds = getattr(world, "WORLD_DIFFICULTIES", None) or world.DIFFICULTIES
-    params = set(inspect.signature(sim_flight.fly).parameters)
+    params = set(inspect.signature(sim_flight.fly).parameters) | set(BUILD_KEYWORDS)
     schedulers: tuple[str, ...] = ()
     if hasattr(sim_flight, "fly_scheduled"):
         from navcore.scheduler import SCHEDULERS

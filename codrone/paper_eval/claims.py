@@ -160,6 +160,21 @@ def _nav(c: dict, nav: dict[str, dict[str, float]] | None) -> tuple[float | None
     raise ValueError(f"claim {c['id']}: unknown quantity {q!r}")
 
 
+def with_roles(claims: list[dict[str, Any]], roles: dict[str, str]) -> list[dict[str, Any]]:
+    """``claims`` with their method names (``a``, ``b``, ``others``) mapped by ``roles``
+    (a role not in ``roles`` stays as it is)."""
+    out = []
+    for c in claims:
+        c = dict(c)
+        if "a" in c:
+            c["a"] = roles.get(c["a"], c["a"])
+        for key in ("b", "others"):
+            if key in c:
+                c[key] = [roles.get(m, m) for m in c[key]]
+        out.append(c)
+    return out
+
+
 def evaluate_claims(
     claims: list[dict[str, Any]],
     df: pd.DataFrame,

@@ -80,6 +80,20 @@ class PaperConfig:
     bandwidth_speed_m_s: float = 1.5
     vlm_method: str = "codrone"
     vlm_ablation: str = "codrone-novlm"
+    # Which methods the claims' roles ("codrone", "codrone-novlm" in paper-claims.toml)
+    # are judged on, and, when set, a second table for another pair (ours beside the
+    # paper-faithful one).
+    claims_method: str = "codrone"
+    claims_ablation: str = "codrone-novlm"
+    ours_method: str | None = None
+    ours_ablation: str | None = None
+
+    def claim_roles(self, ours: bool = False) -> dict[str, str]:
+        """The claims' method roles -> the methods they are judged on."""
+        if ours:
+            assert self.ours_method is not None and self.ours_ablation is not None
+            return {"codrone": self.ours_method, "codrone-novlm": self.ours_ablation}
+        return {"codrone": self.claims_method, "codrone-novlm": self.claims_ablation}
 
 
 def _table(d: dict, key: str, where: str) -> dict:
@@ -200,11 +214,17 @@ def parse_config(raw: dict, path: str = "<config>") -> PaperConfig:
     if sc.get("method") not in methods:
         raise ConfigError(f"[spot_check].method {sc.get('method')!r} has no [methods.*] table")
     report = raw.get("report", {})
-    _known(report, ("bandwidth_speed_m_s", "vlm_method", "vlm_ablation"), "[report]")
-    vlm_defaults = {"vlm_method": "codrone", "vlm_ablation": "codrone-novlm"}
+    _known(report, ("bandwidth_speed_m_s", "vlm_method", "vlm_ablation", "claims_method",
+                    "claims_ablation", "ours_method", "ours_ablation"), "[report]")  # fmt: skip
+    vlm_defaults = {"vlm_method": "codrone", "vlm_ablation": "codrone-novlm",
+                    "claims_method": "codrone", "claims_ablation": "codrone-novlm"}  # fmt: skip
     for key, default in vlm_defaults.items():
         if report.get(key, default) not in methods:
             raise ConfigError(f"[report].{key} names no method")
+    ours = [report.get(k) for k in ("ours_method", "ours_ablation")]
+    if any(v is not None for v in ours) and not all(v in methods for v in ours):
+        raise ConfigError("[report].ours_method and ours_ablation come together, each "
+                          "naming a method")  # fmt: skip
     unknown = sorted(set(raw) - {"flight", "network", "latency", "grid", "quick", "case_study",
                                  "spot_check", "report", "methods"})  # fmt: skip
     if unknown:
@@ -247,6 +267,10 @@ def parse_config(raw: dict, path: str = "<config>") -> PaperConfig:
         ),  # fmt: skip
         vlm_method=report.get("vlm_method", "codrone"),
         vlm_ablation=report.get("vlm_ablation", "codrone-novlm"),
+        claims_method=report.get("claims_method", "codrone"),
+        claims_ablation=report.get("claims_ablation", "codrone-novlm"),
+        ours_method=ours[0],
+        ours_ablation=ours[1],
     )
 
 

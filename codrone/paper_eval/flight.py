@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-from codrone.paper_eval.capabilities import SCHEDULED_KEYWORDS, build_options
+from codrone.paper_eval.capabilities import BUILD_KEYWORDS, SCHEDULED_KEYWORDS, build_options
 from codrone.paper_eval.grid import FlightSpec
 from navcore.decision import NavDecision
 from navcore.frame import CameraFrame
@@ -80,7 +80,8 @@ def _policy(spec: FlightSpec, world: Any) -> Any:
         return ExpertPolicy(world)
     from codrone.sim.policies import make_sim_policy
 
-    return make_sim_policy(spec.policy, spec.nav_runtime)
+    depth_model = str(spec.fly_keywords().get("depth_model", "standin"))
+    return make_sim_policy(spec.policy, spec.nav_runtime, depth_model)
 
 
 def _vlm_params(kw: dict[str, Any]) -> Any:
@@ -156,6 +157,7 @@ def _fly_scheduled(spec: FlightSpec, world: Any, control: Any,
                            str(kw.get("edge_profile", DEFAULT_EDGE)), str(kw.get("trace", "none")),
                            float(kw.get("rtt_ms", DEFAULT_RTT_MS)))  # fmt: skip
     pipeline = Pipeline(latency, scheduler.nav_colour, float(kw.get("deadline_ms", 250.0)) / 1e3,
+                        depth_spec=str(kw.get("depth_model", "standin")),
                         nav_runtime=spec.nav_runtime,
                         novelty=reads_extended(scheduler))  # fmt: skip
     compute_ms: list[float] = []
@@ -203,8 +205,9 @@ def fly_spec(spec_dict: dict[str, Any], flyers: Flyers | None = None) -> dict[st
         result["wall_s"] = time.perf_counter() - start
         return result
     policy = TimedPolicy(_policy(spec, world), spec.timeline)
+    options = {k: v for k, v in spec.fly_keywords().items() if k not in BUILD_KEYWORDS}
     record = flyers.plain(world, policy, control, time_limit_s=spec.time_limit_s,
-                 decision_hz=spec.decision_hz, **build_options(spec.fly_keywords()))  # fmt: skip
+                 decision_hz=spec.decision_hz, **build_options(options))  # fmt: skip
     result = dict(record.to_dict())
     result["policy_compute_ms"] = _stats(policy.compute_ms)
     if spec.timeline and "timeline" not in result:

@@ -16,7 +16,7 @@ from typing import Any
 import pandas as pd
 
 from codrone.paper_eval import plots
-from codrone.paper_eval.claims import evaluate_claims, load_claims
+from codrone.paper_eval.claims import evaluate_claims, load_claims, with_roles
 from codrone.paper_eval.config import GridConfig, PaperConfig
 from codrone.paper_eval.grid import Skipped
 from codrone.paper_eval.metrics import aggregate, by_trace, flights_frame
@@ -137,6 +137,13 @@ def _case_recording(out: Path, rec: dict[str, Any]) -> str:
                 f"open it with `codrone view {path}`.")  # fmt: skip
     return (f"Not recorded yet: `codrone eval paper --out {out} --record-flight {rec['key']}` "
             "flies it again with a recording (the viewer extra).")  # fmt: skip
+
+
+def _claims_table(claims: list[Any]) -> pd.DataFrame:
+    return pd.DataFrame([{"claim": c.text, "figure": c.figure, "paper": f"{c.paper:g} {c.unit}",
+                          "ours": "–" if c.ours is None else f"{c.ours:.3g}",
+                          "verdict": f"**{c.verdict}**", "detail": c.detail}
+                         for c in claims])  # fmt: skip
 
 
 def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
@@ -359,13 +366,13 @@ def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
         )
 
     w.h("## The paper's claims, measured here")
-    claims = evaluate_claims(load_claims(), df, traces, cfg.bandwidth_speed_m_s, nav,
-                             unavailable)  # fmt: skip
+    roles = cfg.claim_roles()
+    claims = evaluate_claims(with_roles(load_claims(), roles), df, traces,
+                             cfg.bandwidth_speed_m_s, nav, unavailable)  # fmt: skip
     (out / "claims.json").write_text(json.dumps([asdict(c) for c in claims], indent=2) + "\n")
-    rows = [{"claim": c.text, "figure": c.figure, "paper": f"{c.paper:g} {c.unit}",
-             "ours": "–" if c.ours is None else f"{c.ours:.3g}", "verdict": f"**{c.verdict}**",
-             "detail": c.detail} for c in claims]  # fmt: skip
-    w.p(md_table(pd.DataFrame(rows)))
+    w.p(f"Judged on `{roles['codrone']}` (CoDrone) and `{roles['codrone-novlm']}` (CoDrone "
+        "w/o VLM).")
+    w.p(md_table(_claims_table(claims)))
     counts = pd.Series([c.verdict for c in claims]).value_counts()
     w.p(
         "Tally: " + ", ".join(f"{k} {v}" for k, v in counts.items()) + ". A share of 1.0 means "
@@ -377,6 +384,20 @@ def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
         f"{cfg.bandwidth_speed_m_s:g} m/s (`[report].bandwidth_speed_m_s`; the paper's text "
         "says 1.5 m/s)."
     )
+
+    if cfg.ours_method is not None:
+        ours_roles = cfg.claim_roles(ours=True)
+        w.h("## Where our CoDrone stands against each claim")
+        ours = evaluate_claims(with_roles(load_claims(), ours_roles), df, traces,
+                               cfg.bandwidth_speed_m_s, nav, unavailable)  # fmt: skip
+        (out / "claims_ours.json").write_text(json.dumps([asdict(c) for c in ours], indent=2)
+                                              + "\n")  # fmt: skip
+        w.p(f"The same claims and tests, with `{ours_roles['codrone']}` in CoDrone's place and "
+            f"`{ours_roles['codrone-novlm']}` in its ablation's: not the paper's design, so "
+            "not a verdict on the paper.")
+        w.p(md_table(_claims_table(ours)))
+        tally = pd.Series([c.verdict for c in ours]).value_counts()
+        w.p("Tally: " + ", ".join(f"{k} {v}" for k, v in tally.items()) + ".")
 
     spot = out / "spot_check.json"
     w.h("## Real-time spot check")

@@ -95,7 +95,8 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nav-runtime", choices=("torch", "onnx"), default="torch",
                    help="what NavNet runs on (onnx: the shipped export, ~4x cheaper)")  # fmt: skip
     p.add_argument("--depth-model", default="standin",
-                   help="navnet+depth's depth backend: standin (the default weights) or "
+                   help="the depth network of navnet+depth and of scheduled flights' "
+                   "depth-assisted decisions: standin (the default weights) or "
                    "standin:FILE (.pt or .onnx)")  # fmt: skip
     p.add_argument("--caa", choices=("paper", "steer"), default="paper",
                    help="CAA: the paper's (slow, stop) or ours (free-gap steering, closing "
@@ -163,6 +164,7 @@ def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
         scheduler = make_scheduler(job["scheduler"])
         latency = make_latency(job["profile"], job["edge_profile"], job["trace"], job["rtt_ms"])
         pipeline = Pipeline(latency, scheduler.nav_colour, job["deadline_ms"] / 1e3,
+                            depth_spec=job.get("depth_model", "standin"),
                             nav_runtime=job["nav_runtime"],
                             novelty=reads_extended(scheduler))  # fmt: skip
         timeline: list | None = [] if job.get("timeline") else None
