@@ -2,8 +2,12 @@
 
 The exported graph takes ``image`` (N, C, 200, 200) float32 in [0, 1] — the output of
 :func:`navcore.navnet.preprocess` — and returns ``s`` (N,) in [-1, 1] and ``p`` (N,)
-in [0, 1] (the sigmoid is inside the graph, unlike the training model's logit). The batch
-size is dynamic. :func:`max_output_difference` checks the exported file against torch.
+in [0, 1] (the sigmoid is inside the graph, unlike the training model's logit). The
+``--features`` export (``navnet_*_features.onnx``) also returns ``f`` (N, 128), the
+penultimate features the novelty score reads
+(:meth:`navcore.navnet.NavNet.forward_features`): one pass gives the extended scheduler
+state, with no torch twin. The batch size is dynamic. :func:`max_output_difference`
+checks the exported file against torch.
 
     .venv/bin/python -m companion.navnet_onnx --colour gray --out out/nav/navnet_gray.onnx
 """
@@ -11,6 +15,7 @@ size is dynamic. :func:`max_output_difference` checks the exported file against 
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +41,19 @@ class _Deployed(nn.Module):
         return s, torch.sigmoid(logit)
 
 
-def export_onnx(model: NavNet, path: str | Path) -> Path:
-    """Write ``model`` (eval mode) as an ONNX file with a dynamic batch axis."""
+class _DeployedFeatures(_Deployed):
+    """... with the penultimate features as a third output."""
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # type: ignore[override]
+        s, logit, f = self.model.forward_features(x)
+        return s, torch.sigmoid(logit), f
+
+
+def export_onnx(model: NavNet, path: str | Path, features: bool = False) -> Path:
+    """Write ``model`` (eval mode) as an ONNX file with a dynamic batch axis; with
+    ``features`` the graph also returns ``f``. Two files, not one: a graph with the extra
+    output computes s and p through a different fusion (≈ 2e-7 apart), and the plain
+    export stays the one every stored flight flew."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     was_training = model.training
@@ -46,13 +62,14 @@ def export_onnx(model: NavNet, path: str | Path) -> Path:
     # puts the module back in the mode it found it in afterwards: the wrapper must be in
     # eval mode too, or the caller's NavNet comes back in training mode (BatchNorm then
     # normalises by each batch and drifts its running statistics).
+    outputs = ["s", "p", "f"] if features else ["s", "p"]
     torch.onnx.export(
-        _Deployed(model).eval(),
+        (_DeployedFeatures if features else _Deployed)(model).eval(),
         (example,),
         str(path),
         input_names=["image"],
-        output_names=["s", "p"],
-        dynamic_axes={"image": {0: "batch"}, "s": {0: "batch"}, "p": {0: "batch"}},
+        output_names=outputs,
+        dynamic_axes={name: {0: "batch"} for name in ["image", *outputs]},
         opset_version=OPSET,
         dynamo=False,
     )
@@ -80,6 +97,8 @@ class OnnxNavNet:
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         self.colour = colour
         self.name = "navnet-onnx" if colour == "gray" else "navnet-rgb-onnx"
+        # An export from before the features output gives s and p only.
+        self.has_features = "f" in {o.name for o in self.session.get_outputs()}
 
     def run(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(s, p) arrays for a (N, C, 200, 200) float32 batch."""
@@ -91,6 +110,17 @@ class OnnxNavNet:
         s, p = self.run(preprocess(rgb, self.colour)[None])
         return float(np.clip(s[0], -1, 1)), float(np.clip(p[0], 0, 1))
 
+    def predict_features(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
+        """(s, p, f) for one image, as ``NavNetPolicy.predict_features``: f the (128,)
+        penultimate features. Raises ValueError on an export without them."""
+        if not self.has_features:
+            raise ValueError("this ONNX export has no features output `f`: re-export it "
+                             "(python -m companion.navnet_onnx)")  # fmt: skip
+        s, p, f = self.session.run(["s", "p", "f"],
+                                   {"image": preprocess(rgb, self.colour)[None]})  # fmt: skip
+        return (float(np.clip(s[0], -1, 1)), float(np.clip(p[0], 0, 1)),
+                np.asarray(f[0], np.float32))  # fmt: skip
+
     def decide(self, frame: CameraFrame) -> NavDecision:
         s, p = self.predict(frame.rgb)
         return NavDecision(s=s, p=p)
@@ -101,12 +131,15 @@ def max_output_difference(model: NavNet, onnx_path: str | Path, n: int = 8, seed
     gen = torch.Generator().manual_seed(seed)
     x = torch.rand(n, model.in_channels, 200, 200, generator=gen)
     with torch.inference_mode():
-        s_t, logit = model.eval()(x)
+        s_t, logit, f_t = model.eval().forward_features(x)
     colour = "gray" if model.in_channels == 1 else "rgb"
-    s_o, p_o = OnnxNavNet(onnx_path, colour).run(x.numpy())
+    net = OnnxNavNet(onnx_path, colour)
+    s_o, p_o = net.run(x.numpy())
+    f_o = net.session.run(["f"], {"image": x.numpy()})[0] if net.has_features else None
     return {
         "s": float(np.max(np.abs(s_t.numpy() - s_o))),
         "p": float(np.max(np.abs(torch.sigmoid(logit).numpy() - p_o))),
+        "f": math.inf if f_o is None else float(np.max(np.abs(f_t.numpy() - f_o))),
         "inputs": n,
     }
 
@@ -116,11 +149,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--colour", choices=sorted(COLOURS), default="gray")
     ap.add_argument("--weights", default=None, help="weights file (default: shipped)")
     ap.add_argument("--out", required=True, help="ONNX file to write")
+    ap.add_argument("--features", action="store_true",
+                    help="also output the penultimate features f (the novelty score's input)")
     args = ap.parse_args(argv)
     model, _ = load_navnet(args.weights or default_weights(args.colour), COLOURS[args.colour])
-    path = export_onnx(model, args.out)
+    path = export_onnx(model, args.out, features=args.features)
     diff = max_output_difference(model, path)
-    print(f"wrote {path}; max |torch - onnxruntime|: s {diff['s']:.2e}, p {diff['p']:.2e}")
+    f = f", f {diff['f']:.2e}" if args.features else ""
+    print(f"wrote {path}; max |torch - onnxruntime|: s {diff['s']:.2e}, p {diff['p']:.2e}{f}")
     return 0
 
 

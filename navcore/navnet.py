@@ -164,9 +164,10 @@ def default_weights(colour: str) -> Path:
     return WEIGHTS_DIR / f"navnet_{colour}.pt"
 
 
-def default_onnx(colour: str) -> Path:
-    """The shipped ONNX export of :func:`default_weights` (``companion.navnet_onnx``)."""
-    return WEIGHTS_DIR / f"navnet_{colour}.onnx"
+def default_onnx(colour: str, features: bool = False) -> Path:
+    """The shipped ONNX export of :func:`default_weights` (``companion.navnet_onnx``);
+    ``features``: the export that also returns the penultimate features."""
+    return WEIGHTS_DIR / f"navnet_{colour}{'_features' if features else ''}.onnx"
 
 
 def save_navnet(model: NavNet, path: str | Path, meta: dict[str, Any] | None = None) -> Path:

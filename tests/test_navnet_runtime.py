@@ -21,6 +21,21 @@ def test_the_shipped_onnx_file_is_the_shipped_weights(colour):
     model, _ = load_navnet(default_weights(colour), COLOURS[colour])
     diff = max_output_difference(model, default_onnx(colour), n=4, seed=1)
     assert diff["s"] < 1e-5 and diff["p"] < 1e-5
+    both = max_output_difference(model, default_onnx(colour, features=True), n=4, seed=1)
+    assert both["s"] < 1e-5 and both["p"] < 1e-5 and both["f"] < 1e-5
+
+
+def test_the_features_export_gives_the_novelty_input_in_the_same_pass():
+    rgb = np.random.default_rng(5).integers(0, 256, (200, 200, 3), dtype=np.uint8)
+    s_t, p_t, f_t = make_navnet("gray", "torch").predict_features(rgb)
+    one = make_navnet("gray", "onnx", features=True)
+    s_o, p_o, f_o = one.predict_features(rgb)
+    assert s_o == pytest.approx(s_t, abs=1e-5) and p_o == pytest.approx(p_t, abs=1e-5)
+    assert f_o.shape == (128,) and np.abs(f_o - f_t).max() < 1e-5
+    plain = make_navnet("gray", "onnx")  # the export every stored flight flew: s, p only
+    assert not plain.has_features
+    with pytest.raises(ValueError, match="no features output"):
+        plain.predict_features(rgb)
 
 
 @pytest.mark.parametrize("name", ["navnet", "navnet-rgb", "navnet+depth", "navnet+gtdepth"])

@@ -44,8 +44,9 @@ def test_adadrone_family_has_four_actions():
         e.close()
 
 
-def test_extended_state_sees_novelty_speed_and_the_depth_reply():
-    e = SchedulerEnv(episode_s=2.0, seeds=[100], state="extended")
+@pytest.mark.parametrize("runtime", ["torch", "onnx"])
+def test_extended_state_sees_novelty_speed_and_the_depth_reply(runtime):
+    e = SchedulerEnv(episode_s=2.0, seeds=[100], state="extended", nav_runtime=runtime)
     try:
         check_env(e, skip_render_check=True)
         obs, _ = e.reset(seed=1)

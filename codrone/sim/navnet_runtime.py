@@ -22,8 +22,10 @@ def check_runtime(runtime: str) -> str:
     return runtime
 
 
-def make_navnet(colour: str, runtime: str = "torch") -> Any:
-    """A NavNet with ``predict(rgb) -> (s, p)`` and ``decide(frame)``, on ``runtime``."""
+def make_navnet(colour: str, runtime: str = "torch", features: bool = False) -> Any:
+    """A NavNet with ``predict(rgb) -> (s, p)`` and ``decide(frame)``, on ``runtime``;
+    ``features``: one that also has ``predict_features(rgb) -> (s, p, f)`` in one pass
+    (on onnx, the ``_features`` export: its s and p are within ~2e-7 of the plain one's)."""
     if check_runtime(runtime) == "torch":
         from navcore.navnet import NavNetPolicy
 
@@ -31,6 +33,6 @@ def make_navnet(colour: str, runtime: str = "torch") -> Any:
     from companion.navnet_onnx import OnnxNavNet
     from navcore.navnet import default_onnx
 
-    net = OnnxNavNet(default_onnx(colour), colour, threads=1)
+    net = OnnxNavNet(default_onnx(colour, features), colour, threads=1)
     net.name = "navnet" if colour == "gray" else "navnet-rgb"  # the same policy, another runtime
     return net

@@ -63,18 +63,20 @@ class Pipeline:
         if not (math.isfinite(deadline_s) and deadline_s > 0):
             raise ValueError("deadline_s must be > 0")
         self.latency, self.nav_colour, self.deadline_s = latency, nav_colour, deadline_s
-        self.nav = make_navnet(nav_colour, nav_runtime)  # both places run the same network
+        # Both places run the same network; the extended state's novelty score reads its
+        # features from the same pass.
+        self.nav = make_navnet(nav_colour, nav_runtime, features=novelty)
         self.depth_spec = depth_spec
         self._depth = None
         self._degage: dict[str, DegageState | None] = {"onboard": None, "edge": None}
         self.onboard_depth = latency.onboard.has("depth")
         self._novelty = None
-        if novelty:  # torch gives the features; another runtime keeps a torch twin for them
+        if novelty:  # the features come with s and p; a runtime without them keeps a torch twin
             from navcore.navnet import NavNetPolicy
             from navcore.novelty import NoveltyModel, default_stats
 
             self._novelty = NoveltyModel(default_stats(nav_colour))
-            has = hasattr(self.nav, "predict_features")
+            has = getattr(self.nav, "has_features", hasattr(self.nav, "predict_features"))
             self._features = self.nav if has else NavNetPolicy(nav_colour)
 
     def _predict(self, rgb: np.ndarray) -> tuple[float, float, float | None]:

@@ -78,8 +78,11 @@ def train_scheduler(
     state: str = "paper",
     difficulties: tuple[str, ...] = ("medium",),
     speeds: tuple[float, ...] = (2.0,),
+    nav_runtime: str = "torch",
 ) -> dict[str, Any]:
-    """Train, export, plot; returns a summary (also written beside ``out`` as JSON)."""
+    """Train, export, plot; returns a summary (also written beside ``out`` as JSON).
+    ``nav_runtime``: what NavNet runs on in the training flights (onnx: the shipped
+    export the evaluator flies, ~4-7x cheaper a decision; codrone.sim.navnet_runtime)."""
     import torch
     from stable_baselines3 import A2C
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
@@ -87,7 +90,8 @@ def train_scheduler(
     torch.set_num_threads(1)
     torch.manual_seed(seed)
     kwargs = {"family": family, "reward": reward, "episode_s": episode_s, "state": state,
-              "difficulty": tuple(difficulties), "speed_m_s": tuple(speeds)}
+              "difficulty": tuple(difficulties), "speed_m_s": tuple(speeds),
+              "nav_runtime": nav_runtime}
     thunks = [_make_env(i, seed, kwargs) for i in range(envs)]
     venv = (SubprocVecEnv(thunks, start_method="forkserver") if vec == "subproc"
             else DummyVecEnv(thunks))  # fmt: skip
@@ -119,10 +123,12 @@ def train_scheduler(
     command = (f"codrone train scheduler --family {family} --steps {steps} --envs {envs} "
                f"--seed {seed} --reward {reward} --episode-s {episode_s:g} --state {state} "
                f"--difficulty {' '.join(difficulties)} "
-               f"--speed {' '.join(f'{v:g}' for v in speeds)}")
+               f"--speed {' '.join(f'{v:g}' for v in speeds)}"
+               + (f" --nav-runtime {nav_runtime}" if nav_runtime != "torch" else ""))
     meta = {"name": name, "action_set": family, "state": state, "reward": reward, "steps": steps,
             "difficulties": list(difficulties), "speeds": list(speeds),
-            "seed": seed, "episode_s": episode_s, "command": command}  # fmt: skip
+            "nav_runtime": nav_runtime, "seed": seed, "episode_s": episode_s,
+            "command": command}  # fmt: skip
     path = export_actor(model, out, meta)
     summary = {**meta, "weights": str(path), "wall_s": wall, "episodes": len(curve),
                "export_agreement": export_agreement(model, path),
@@ -195,6 +201,9 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--state", choices=sorted(STATE_SIZES), default="paper",
                    help="paper: <θ, p, ap, w> (a2c-paper); extended: + novelty, depth risk "
                         "and age, speed (a2c)")  # fmt: skip
+    p.add_argument("--nav-runtime", choices=("torch", "onnx"), default="torch",
+                   help="what NavNet runs on in the training flights (onnx: the export the "
+                        "evaluator flies, several times cheaper)")  # fmt: skip
     p.add_argument("--out", default=None, help="weights (.npz; default out/scheduler/)")
     p.add_argument("--plot", default=None, help="learning-curve PNG (default beside --out)")
 
@@ -208,7 +217,8 @@ def run_train_scheduler_cli(args: argparse.Namespace) -> int:
     out = args.out or f"out/scheduler/scheduler_{args.family}_{args.reward}_s{args.seed}.npz"
     s = train_scheduler(args.family, args.steps, args.envs, args.seed, args.reward,
                         args.episode_s, out, args.plot, state=args.state,
-                        difficulties=tuple(args.difficulty), speeds=tuple(args.speed))  # fmt: skip
+                        difficulties=tuple(args.difficulty), speeds=tuple(args.speed),
+                        nav_runtime=args.nav_runtime)  # fmt: skip
     ends: dict[str, int] = {}
     for c in s["curve"]:
         ends[c["end"]] = ends.get(c["end"], 0) + 1
