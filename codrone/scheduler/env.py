@@ -62,6 +62,7 @@ class SchedulerEnv(gym.Env):
         deadline_s: float = 0.25,
         state: str = "paper",
         nav_runtime: str = "torch",
+        depth_model: str = "standin",
     ) -> None:
         if family not in ACTION_SETS or reward not in REWARDS or state not in STATE_SIZES:
             raise ValueError(f"family in {sorted(ACTION_SETS)}, reward in {REWARDS}, "
@@ -82,7 +83,7 @@ class SchedulerEnv(gym.Env):
         self._latency = {t: make_latency(onboard, edge, t, rtt_ms) for t in self.traces}
         nav = "rgb" if family == "adadrone" else "gray"
         self._pipeline = Pipeline(self._latency[self.traces[0]], nav, deadline_s,
-                                  nav_runtime=nav_runtime,
+                                  depth_spec=depth_model, nav_runtime=nav_runtime,
                                   novelty=state == "extended")  # fmt: skip
         self.flight: SimFlight | None = None
         self._last_distance = 0.0

@@ -41,6 +41,19 @@ def _make_env(rank: int, seed: int, kwargs: dict[str, Any]):
     return thunk
 
 
+def _novelty_stats(state: str, family: str) -> str | None:
+    """The novelty statistics the extended state was scored with: file and content hash
+    (a policy trained on one score reads another's differently)."""
+    if state != "extended":
+        return None
+    import hashlib
+
+    from navcore.novelty import default_stats
+
+    path = default_stats("rgb" if family == "adadrone" else "gray")
+    return f"{path.name} sha256:{hashlib.sha256(path.read_bytes()).hexdigest()[:12]}"
+
+
 def export_actor(model, path: str | Path, meta: dict[str, Any]) -> Path:
     """The actor's Linear layers (SB3 stores out × in; the npz stores in × out)."""
     import torch.nn as nn
@@ -79,10 +92,12 @@ def train_scheduler(
     difficulties: tuple[str, ...] = ("medium",),
     speeds: tuple[float, ...] = (2.0,),
     nav_runtime: str = "torch",
+    depth_model: str = "standin",
 ) -> dict[str, Any]:
     """Train, export, plot; returns a summary (also written beside ``out`` as JSON).
     ``nav_runtime``: what NavNet runs on in the training flights (onnx: the shipped
-    export the evaluator flies, ~4-7x cheaper a decision; codrone.sim.navnet_runtime)."""
+    export the evaluator flies, ~4-7x cheaper a decision; codrone.sim.navnet_runtime);
+    ``depth_model``: the depth network of depth-assisted decisions (edge.depth.registry)."""
     import torch
     from stable_baselines3 import A2C
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
@@ -91,7 +106,7 @@ def train_scheduler(
     torch.manual_seed(seed)
     kwargs = {"family": family, "reward": reward, "episode_s": episode_s, "state": state,
               "difficulty": tuple(difficulties), "speed_m_s": tuple(speeds),
-              "nav_runtime": nav_runtime}
+              "nav_runtime": nav_runtime, "depth_model": depth_model}
     thunks = [_make_env(i, seed, kwargs) for i in range(envs)]
     venv = (SubprocVecEnv(thunks, start_method="forkserver") if vec == "subproc"
             else DummyVecEnv(thunks))  # fmt: skip
@@ -124,10 +139,12 @@ def train_scheduler(
                f"--seed {seed} --reward {reward} --episode-s {episode_s:g} --state {state} "
                f"--difficulty {' '.join(difficulties)} "
                f"--speed {' '.join(f'{v:g}' for v in speeds)}"
-               + (f" --nav-runtime {nav_runtime}" if nav_runtime != "torch" else ""))
+               + (f" --nav-runtime {nav_runtime}" if nav_runtime != "torch" else "")
+               + (f" --depth-model {depth_model}" if depth_model != "standin" else ""))
     meta = {"name": name, "action_set": family, "state": state, "reward": reward, "steps": steps,
             "difficulties": list(difficulties), "speeds": list(speeds),
-            "nav_runtime": nav_runtime, "seed": seed, "episode_s": episode_s,
+            "nav_runtime": nav_runtime, "depth_model": depth_model, "seed": seed,
+            "episode_s": episode_s, "novelty_stats": _novelty_stats(state, family),
             "command": command}  # fmt: skip
     path = export_actor(model, out, meta)
     summary = {**meta, "weights": str(path), "wall_s": wall, "episodes": len(curve),
@@ -204,6 +221,8 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nav-runtime", choices=("torch", "onnx"), default="torch",
                    help="what NavNet runs on in the training flights (onnx: the export the "
                         "evaluator flies, several times cheaper)")  # fmt: skip
+    p.add_argument("--depth-model", default="standin",
+                   help="depth network of depth-assisted decisions: standin or standin:FILE")
     p.add_argument("--out", default=None, help="weights (.npz; default out/scheduler/)")
     p.add_argument("--plot", default=None, help="learning-curve PNG (default beside --out)")
 
@@ -218,7 +237,7 @@ def run_train_scheduler_cli(args: argparse.Namespace) -> int:
     s = train_scheduler(args.family, args.steps, args.envs, args.seed, args.reward,
                         args.episode_s, out, args.plot, state=args.state,
                         difficulties=tuple(args.difficulty), speeds=tuple(args.speed),
-                        nav_runtime=args.nav_runtime)  # fmt: skip
+                        nav_runtime=args.nav_runtime, depth_model=args.depth_model)  # fmt: skip
     ends: dict[str, int] = {}
     for c in s["curve"]:
         ends[c["end"]] = ends.get(c["end"], 0) + 1
