@@ -21,6 +21,6 @@ def test_before_and_after_fly_the_same_flight():
 
 def test_grid_size_counts_every_method_of_the_paper_config():
     g = grid_size()
-    # 6 linked methods x 4 traces + 3 others, x 2 worlds x 6 speeds x 5 seeds, + the case study
-    assert g["flights"] == (6 * 4 + 3) * 2 * 6 * 5 + 1
+    # 8 linked methods x 4 traces + 4 others, x 2 worlds x 6 speeds x 5 seeds, + the case study
+    assert g["flights"] == (8 * 4 + 4) * 2 * 6 * 5 + 1
     assert g["sim_s"] == (g["flights"] - 1) * 300.0 + 300.0
