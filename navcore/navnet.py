@@ -82,7 +82,13 @@ class NavNet(nn.Module):
 
     def forward_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(s, p_logit, f)``: the heads' outputs and the penultimate features — the
-        ReLU'd 128×7×7 map the heads read, averaged over its 7×7 positions, (N, 128)
+        ReLU'd 128×7×7 map the heads read, averaged over its 7×7 positions, (N, 128)."""
+        s, logit, h = self.forward_map(x)
+        return s, logit, h.mean(dim=(2, 3))
+
+    def forward_map(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(s, p_logit, h)``: the heads' outputs and the ReLU'd feature map they read,
+        (N, 128, 7, 7) — each of the 7×7 positions keeps where in the image it looks
         (what :mod:`navcore.novelty` scores)."""
         conv, pool = self.stem
         # The max-pool runs in channels_last: torch's NCHW max_pool2d kernel is ~25x slower
@@ -90,10 +96,9 @@ class NavNet(nn.Module):
         # so the result is bit-identical; the convolutions keep the NCHW layout (and so
         # their exact arithmetic).
         h = pool(conv(x).contiguous(memory_format=torch.channels_last)).contiguous()
-        h = torch.relu(self.blocks(h))
-        f = h.mean(dim=(2, 3))
-        h = self.dropout(torch.flatten(h, 1))  # relu then flatten = flatten then relu
-        return torch.tanh(self.steer(h)).squeeze(1), self.collision(h).squeeze(1), f
+        fmap = torch.relu(self.blocks(h))
+        h = self.dropout(torch.flatten(fmap, 1))  # relu then flatten = flatten then relu
+        return torch.tanh(self.steer(h)).squeeze(1), self.collision(h).squeeze(1), fmap
 
 
 def to_gray(rgb: np.ndarray) -> np.ndarray:
@@ -246,6 +251,13 @@ class NavNetPolicy:
         with torch.inference_mode():
             s, logit, f = self.model.forward_features(x)
         return float(s[0]), float(torch.sigmoid(logit[0])), f[0].numpy().astype(np.float32)
+
+    def predict_map(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
+        """(s, p, h) for one image: h the (128, 7, 7) feature map (NavNet.forward_map)."""
+        x = torch.from_numpy(preprocess(rgb, self.colour)).unsqueeze(0)
+        with torch.inference_mode():
+            s, logit, h = self.model.forward_map(x)
+        return float(s[0]), float(torch.sigmoid(logit[0])), h[0].numpy().astype(np.float32)
 
     def decide(self, frame: CameraFrame) -> NavDecision:
         s, p = self.predict(frame.rgb)
