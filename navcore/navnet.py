@@ -245,13 +245,6 @@ class NavNetPolicy:
             s, logit = self.model(x)
         return float(s[0]), float(torch.sigmoid(logit[0]))
 
-    def predict_features(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
-        """(s, p, f) for one image: f the (128,) penultimate features (NavNet.forward_features)."""
-        x = torch.from_numpy(preprocess(rgb, self.colour)).unsqueeze(0)
-        with torch.inference_mode():
-            s, logit, f = self.model.forward_features(x)
-        return float(s[0]), float(torch.sigmoid(logit[0])), f[0].numpy().astype(np.float32)
-
     def predict_map(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
         """(s, p, h) for one image: h the (128, 7, 7) feature map (NavNet.forward_map)."""
         x = torch.from_numpy(preprocess(rgb, self.colour)).unsqueeze(0)

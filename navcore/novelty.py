@@ -85,17 +85,19 @@ def distances(stats: NoveltyStats, maps: np.ndarray) -> np.ndarray:
     x, a = _check_maps(maps), stats.arrays
     if stats.variant == "position":
         z = (_positions(x) - a["mean"]) @ a["whiten"]
-        d: np.ndarray = (np.sqrt(np.einsum("nqi,nqi->nq", z, z)) / a["d_pos"]).mean(axis=1)
-        return d
+        per_position = np.sqrt(np.einsum("nqi,nqi->nq", z, z)) / a["d_pos"]
+        mean: np.ndarray = per_position.mean(axis=1)
+        return mean
     f = _pooled(x, stats.variant)
     if stats.variant == "knn":
         q = f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
         k = int(stats.params["k"])
-        d = 1.0 - np.partition(q @ a["bank"].T, -k, axis=1)[:, -k]  # k-th most similar
+        sims: np.ndarray = np.partition(q @ a["bank"].T, -k, axis=1)[:, -k]  # k-th most similar
+        d: np.ndarray = 1.0 - sims
         return d
     z = (f - a["mean"]) @ a["whiten"]
-    d = np.sqrt(np.einsum("ij,ij->i", z, z))
-    return d
+    out: np.ndarray = np.sqrt(np.einsum("ij,ij->i", z, z))
+    return out
 
 
 class NoveltyModel:
@@ -186,7 +188,8 @@ def save_stats(path: str | Path, stats: NoveltyStats, meta: dict[str, Any]) -> P
             **stats.params}  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("wb") as fh:
-        np.savez(fh, **stats.arrays, meta=np.array(json.dumps(meta, sort_keys=True)))
+        arrays = {**stats.arrays, "meta": np.array(json.dumps(meta, sort_keys=True))}
+        np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub misreads **kwargs
     return path
 
 

@@ -3,9 +3,9 @@ of building the state and running the actor, per learned scheduler, with the nov
 score (the extended state's one non-trivial input) counted separately.
 
 Per decision: the state tracker's update + :meth:`StateTracker.features` + the actor's
-``choose``, timed together on this machine (numpy, one process). The novelty score is the
-Mahalanobis distance on NavNet's (128,) penultimate features, which NavNet's own pass
-gives; the 7×7 average that makes them (6 272 adds) is counted with it.
+``choose``, timed together on this machine (numpy, one process). The novelty score reads
+NavNet's 128×7×7 feature map, which NavNet's own pass gives; the shipped default variant
+and the first (``mean``) are timed, each from the map (its averaging counted with it).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from navcore.novelty import NoveltyModel, default_stats
+from navcore.novelty import DEFAULT_VARIANT, NoveltyModel, default_stats
 from navcore.scheduler import (
     MlpScheduler,
     StateTracker,
@@ -72,11 +72,12 @@ def bench_scheduler(runs: int = 2000) -> dict[str, Any]:
         med, p90 = _timed_us(_decision(mlp, rng), runs)
         rows[mlp.name] = {"inputs": 8, "flops": mlp_flops(TRAINED_EXTENDED_SHAPES),
                           "median_us": med, "p90_us": p90, "weights": "random, same shape"}
-    novelty = NoveltyModel(default_stats("gray"))
     fmap = rng.random((128, 7, 7), dtype=np.float32)
-    med, p90 = _timed_us(lambda: novelty.score(fmap.mean(axis=(1, 2))), runs)
-    rows["novelty"] = {"flops": novelty.flops() + 128 * 49, "median_us": med, "p90_us": p90,
-                       "weights": novelty.path.name}  # fmt: skip
+    for variant in dict.fromkeys((DEFAULT_VARIANT, "mean")):  # the default, then the first
+        novelty = NoveltyModel(default_stats("gray", variant))
+        med, p90 = _timed_us(lambda m=novelty: m.score(fmap), runs)
+        rows[f"novelty ({variant})"] = {"flops": novelty.flops(), "median_us": med,
+                                        "p90_us": p90, "weights": novelty.path.name}  # fmt: skip
     return rows
 
 

@@ -74,7 +74,7 @@ class Pipeline:
             from navcore.novelty import NoveltyModel, default_stats
 
             self._novelty = NoveltyModel(default_stats(nav_colour))
-            has = hasattr(self.nav, "predict_features")
+            has = hasattr(self.nav, "predict_map")
             self._features = self.nav if has else NavNetPolicy(nav_colour)
 
     def _predict(self, rgb: np.ndarray) -> tuple[float, float, float | None]:
@@ -82,11 +82,11 @@ class Pipeline:
             s, p = self.nav.predict(rgb)
             return s, p, None
         if self._features is self.nav:
-            s, p, f = self.nav.predict_features(rgb)
+            s, p, fmap = self.nav.predict_map(rgb)
         else:
             s, p = self.nav.predict(rgb)
-            f = self._features.predict_features(rgb)[2]
-        return s, p, self._novelty.score(f)
+            fmap = self._features.predict_map(rgb)[2]
+        return s, p, self._novelty.score(fmap)
 
     def reset(self, latency: LatencyModel | None = None) -> None:
         """A new flight: forget DEGAGE's memory; optionally another latency model."""

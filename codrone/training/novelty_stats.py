@@ -180,13 +180,22 @@ def roc_auc(pos: np.ndarray, neg: np.ndarray) -> float:
     return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
 
 
-def _aucs(scores: np.ndarray, label: np.ndarray) -> dict:
+def _aucs(scores: np.ndarray, label: np.ndarray, seed: np.ndarray) -> dict:
+    """Medians and ROC-AUCs over all frames, and the AUCs of each world seed's frames
+    (its levels together) with their mean, min and max."""
     cat = {k: scores[label == k] for k in (0, 1, 2)}
-    return {"median_score": {n: float(np.median(cat[k])) if len(cat[k]) else None
-                             for n, k in (("novel", 2), ("seen", 1), ("open", 0))},
-            "auc_novel_vs_seen": roc_auc(cat[2], cat[1]),
-            "auc_novel_vs_open": roc_auc(cat[2], cat[0]),
-            "auc_novel_vs_rest": roc_auc(cat[2], np.concatenate([cat[1], cat[0]]))}  # fmt: skip
+    out = {"median_score": {n: float(np.median(cat[k])) if len(cat[k]) else None
+                            for n, k in (("novel", 2), ("seen", 1), ("open", 0))},
+           "auc_novel_vs_seen": roc_auc(cat[2], cat[1]),
+           "auc_novel_vs_open": roc_auc(cat[2], cat[0]),
+           "auc_novel_vs_rest": roc_auc(cat[2], np.concatenate([cat[1], cat[0]]))}  # fmt: skip
+    for name, neg in (("seen", label == 1), ("rest", label != 2)):
+        by = {int(s): roc_auc(scores[(seed == s) & (label == 2)], scores[(seed == s) & neg])
+              for s in np.unique(seed)}  # fmt: skip
+        ok = [a for a in by.values() if math.isfinite(a)]  # a world with no novel frame has none
+        out[f"auc_novel_vs_{name}_by_seed"] = by
+        out[f"auc_novel_vs_{name}_seed_mean_min_max"] = [float(np.mean(ok)), min(ok), max(ok)]
+    return out
 
 
 def roc(seeds: list[int], ahead_m: float, stats: list[Path], max_frames: int = 150,
@@ -200,7 +209,8 @@ def roc(seeds: list[int], ahead_m: float, stats: list[Path], max_frames: int = 1
             "frames_per_world": max_frames, "every": 3,
             "frames": {"novel": int(np.sum(label == 2)), "seen": int(np.sum(label == 1)),
                        "open": int(np.sum(label == 0))},
-            "scores": {m.path.name: {"variant": m.variant, **_aucs(m.scores(data["maps"]), label)}
+            "scores": {m.path.name: {"variant": m.variant,
+                                     **_aucs(m.scores(data["maps"]), label, data["seed"])}
                        for m in models}}  # fmt: skip
 
 
