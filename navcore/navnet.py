@@ -169,9 +169,10 @@ def default_weights(colour: str) -> Path:
     return WEIGHTS_DIR / f"navnet_{colour}.pt"
 
 
-def default_onnx(colour: str) -> Path:
-    """The shipped ONNX export of :func:`default_weights` (``companion.navnet_onnx``)."""
-    return WEIGHTS_DIR / f"navnet_{colour}.onnx"
+def default_onnx(colour: str, features: bool = False) -> Path:
+    """The shipped ONNX export of :func:`default_weights` (``companion.navnet_onnx``);
+    ``features``: the export that also returns the penultimate features."""
+    return WEIGHTS_DIR / f"navnet_{colour}{'_features' if features else ''}.onnx"
 
 
 def save_navnet(model: NavNet, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
@@ -244,6 +245,13 @@ class NavNetPolicy:
         with torch.inference_mode():
             s, logit = self.model(x)
         return float(s[0]), float(torch.sigmoid(logit[0]))
+
+    def predict_features(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
+        """(s, p, f) for one image: f the (128,) penultimate features (NavNet.forward_features)."""
+        x = torch.from_numpy(preprocess(rgb, self.colour)).unsqueeze(0)
+        with torch.inference_mode():
+            s, logit, f = self.model.forward_features(x)
+        return float(s[0]), float(torch.sigmoid(logit[0])), f[0].numpy().astype(np.float32)
 
     def predict_map(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
         """(s, p, h) for one image: h the (128, 7, 7) feature map (NavNet.forward_map)."""
