@@ -4,8 +4,9 @@ The exported graph takes ``image`` (N, C, 200, 200) float32 in [0, 1] — the ou
 :func:`navcore.navnet.preprocess` — and returns ``s`` (N,) in [-1, 1] and ``p`` (N,)
 in [0, 1] (the sigmoid is inside the graph, unlike the training model's logit). The
 ``--features`` export (``navnet_*_features.onnx``) also returns ``f`` (N, 128), the
-penultimate features the novelty score reads
-(:meth:`navcore.navnet.NavNet.forward_features`): one pass gives the extended scheduler
+penultimate features (:meth:`navcore.navnet.NavNet.forward_features`), and ``h``
+(N, 128, 7, 7), the feature map they average, which the novelty score reads
+(:meth:`navcore.navnet.NavNet.forward_map`): one pass gives the extended scheduler
 state, with no torch twin. The batch size is dynamic. :func:`max_output_difference`
 checks the exported file against torch.
 
@@ -42,11 +43,12 @@ class _Deployed(nn.Module):
 
 
 class _DeployedFeatures(_Deployed):
-    """... with the penultimate features as a third output."""
+    """... with the penultimate features and the feature map they average as third and
+    fourth outputs."""
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # type: ignore[override]
-        s, logit, f = self.model.forward_features(x)
-        return s, torch.sigmoid(logit), f
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:  # type: ignore[override]
+        s, logit, h = self.model.forward_map(x)
+        return s, torch.sigmoid(logit), h.mean(dim=(2, 3)), h
 
 
 def export_onnx(model: NavNet, path: str | Path, features: bool = False) -> Path:
@@ -62,7 +64,7 @@ def export_onnx(model: NavNet, path: str | Path, features: bool = False) -> Path
     # puts the module back in the mode it found it in afterwards: the wrapper must be in
     # eval mode too, or the caller's NavNet comes back in training mode (BatchNorm then
     # normalises by each batch and drifts its running statistics).
-    outputs = ["s", "p", "f"] if features else ["s", "p"]
+    outputs = ["s", "p", "f", "h"] if features else ["s", "p"]
     torch.onnx.export(
         (_DeployedFeatures if features else _Deployed)(model).eval(),
         (example,),
@@ -98,7 +100,8 @@ class OnnxNavNet:
         self.colour = colour
         self.name = "navnet-onnx" if colour == "gray" else "navnet-rgb-onnx"
         # An export from before the features output gives s and p only.
-        self.has_features = "f" in {o.name for o in self.session.get_outputs()}
+        outputs = {o.name for o in self.session.get_outputs()}
+        self.has_features, self.has_map = "f" in outputs, "h" in outputs
 
     def run(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(s, p) arrays for a (N, C, 200, 200) float32 batch."""
@@ -120,6 +123,17 @@ class OnnxNavNet:
                                    {"image": preprocess(rgb, self.colour)[None]})  # fmt: skip
         return (float(np.clip(s[0], -1, 1)), float(np.clip(p[0], 0, 1)),
                 np.asarray(f[0], np.float32))  # fmt: skip
+
+    def predict_map(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
+        """(s, p, h) for one image, as ``NavNetPolicy.predict_map``: h the (128, 7, 7)
+        feature map. Raises ValueError on an export without it."""
+        if not self.has_map:
+            raise ValueError("this ONNX export has no feature-map output `h`: re-export it "
+                             "(python -m companion.navnet_onnx --features)")  # fmt: skip
+        s, p, h = self.session.run(["s", "p", "h"],
+                                   {"image": preprocess(rgb, self.colour)[None]})  # fmt: skip
+        return (float(np.clip(s[0], -1, 1)), float(np.clip(p[0], 0, 1)),
+                np.asarray(h[0], np.float32))  # fmt: skip
 
     def decide(self, frame: CameraFrame) -> NavDecision:
         s, p = self.predict(frame.rgb)

@@ -32,10 +32,16 @@ def test_the_features_export_gives_the_novelty_input_in_the_same_pass():
     s_o, p_o, f_o = one.predict_features(rgb)
     assert s_o == pytest.approx(s_t, abs=1e-5) and p_o == pytest.approx(p_t, abs=1e-5)
     assert f_o.shape == (128,) and np.abs(f_o - f_t).max() < 1e-5
+    s_m, p_m, h_o = one.predict_map(rgb)  # what the novelty score reads, same pass
+    h_t = make_navnet("gray", "torch").predict_map(rgb)[2]
+    assert (s_m, p_m) == (s_o, p_o) and h_o.shape == (128, 7, 7)
+    assert np.abs(h_o - h_t).max() < 1e-5 and np.abs(h_o.mean(axis=(1, 2)) - f_o).max() < 1e-6
     plain = make_navnet("gray", "onnx")  # the export every stored flight flew: s, p only
     assert not plain.has_features
     with pytest.raises(ValueError, match="no features output"):
         plain.predict_features(rgb)
+    with pytest.raises(ValueError, match="no feature-map output"):
+        plain.predict_map(rgb)
 
 
 @pytest.mark.parametrize("name", ["navnet", "navnet-rgb", "navnet+depth", "navnet+gtdepth"])

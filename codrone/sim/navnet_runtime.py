@@ -24,8 +24,9 @@ def check_runtime(runtime: str) -> str:
 
 def make_navnet(colour: str, runtime: str = "torch", features: bool = False) -> Any:
     """A NavNet with ``predict(rgb) -> (s, p)`` and ``decide(frame)``, on ``runtime``;
-    ``features``: one that also has ``predict_features(rgb) -> (s, p, f)`` in one pass
-    (on onnx, the ``_features`` export: its s and p are within ~2e-7 of the plain one's)."""
+    ``features``: one that also has ``predict_features(rgb) -> (s, p, f)`` and
+    ``predict_map(rgb) -> (s, p, h)`` in one pass (on onnx, the ``_features`` export: its
+    s and p are within ~2e-7 of the plain one's)."""
     if check_runtime(runtime) == "torch":
         from navcore.navnet import NavNetPolicy
 

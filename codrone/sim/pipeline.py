@@ -71,12 +71,12 @@ class Pipeline:
         self._degage: dict[str, DegageState | None] = {"onboard": None, "edge": None}
         self.onboard_depth = latency.onboard.has("depth")
         self._novelty = None
-        if novelty:  # the features come with s and p; a runtime without them keeps a torch twin
+        if novelty:  # the feature map comes with s and p; a runtime without it keeps a torch twin
             from navcore.navnet import NavNetPolicy
             from navcore.novelty import NoveltyModel, default_stats
 
             self._novelty = NoveltyModel(default_stats(nav_colour))
-            has = getattr(self.nav, "has_features", hasattr(self.nav, "predict_features"))
+            has = getattr(self.nav, "has_map", hasattr(self.nav, "predict_map"))
             self._features = self.nav if has else NavNetPolicy(nav_colour)
 
     def _predict(self, rgb: np.ndarray) -> tuple[float, float, float | None]:
@@ -84,11 +84,11 @@ class Pipeline:
             s, p = self.nav.predict(rgb)
             return s, p, None
         if self._features is self.nav:
-            s, p, f = self.nav.predict_features(rgb)
+            s, p, fmap = self.nav.predict_map(rgb)
         else:
             s, p = self.nav.predict(rgb)
-            f = self._features.predict_features(rgb)[2]
-        return s, p, self._novelty.score(f)
+            fmap = self._features.predict_map(rgb)[2]
+        return s, p, self._novelty.score(fmap)
 
     def reset(self, latency: LatencyModel | None = None) -> None:
         """A new flight: forget DEGAGE's memory; optionally another latency model."""
