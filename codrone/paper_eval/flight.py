@@ -189,9 +189,9 @@ def _fly_scheduled(spec: FlightSpec, world: Any, control: Any,
 
 def fly_spec(spec_dict: dict[str, Any], flyers: Flyers | None = None) -> dict[str, Any]:
     """Fly one spec (as a dict, so it pickles plainly); return its result dict."""
-    import torch
+    from codrone.sim.threads import single_threaded
 
-    torch.set_num_threads(1)  # one flight per core: no thread oversubscription
+    single_threaded()  # one flight per core: no thread oversubscription
     from navcore.caa import ControlParams
     from sitl_bridge.world import generate_world
 

@@ -145,9 +145,9 @@ def _record_path(job: dict[str, Any]) -> Path:
 
 
 def _fly_one(job: dict[str, Any]) -> dict[str, Any]:
-    import torch
+    from codrone.sim.threads import single_threaded
 
-    torch.set_num_threads(1)  # one flight per core: no thread oversubscription
+    single_threaded()  # one flight per core: no thread oversubscription
     from codrone.sim.expert import ExpertPolicy
     from codrone.sim.flight import fly, fly_scheduled
     from codrone.sim.policies import make_sim_policy

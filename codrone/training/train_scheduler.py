@@ -29,9 +29,9 @@ NET_ARCHS = {"paper": NET_ARCH, "extended": [60, 60]}
 
 def _make_env(rank: int, seed: int, kwargs: dict[str, Any]):
     def thunk():
-        import torch
+        from codrone.sim.threads import single_threaded
 
-        torch.set_num_threads(1)
+        single_threaded()
         from codrone.scheduler.env import SchedulerEnv
 
         env = SchedulerEnv(**kwargs)
