@@ -8,7 +8,9 @@ held-out worlds, traces and speeds; print one markdown row per scheduler, pooled
 
 A ``NAME=FILE`` argument loads ``FILE`` (any `codrone train scheduler` export); a bare name
 is :func:`navcore.scheduler.make_scheduler`'s. Flights are seeded by the world seed; NavNet
-runs on onnxruntime (novelty features on torch).
+runs on onnxruntime (the novelty input from the same pass), one thread a process;
+``--depth-model`` and ``--caa`` as in `codrone eval flights`; ``--workers`` processes.
+Besides the pooled row, a per-cell table (world, speed, trace) of mean distance.
 """
 
 from __future__ import annotations
@@ -22,7 +24,11 @@ import numpy as np
 from codrone.seeds import parse_seeds
 
 
-def fly(spec: str, seed: int, difficulty: str, speed: float, trace: str, time_limit: float) -> dict:
+def fly(spec: str, seed: int, difficulty: str, speed: float, trace: str, time_limit: float,
+        depth_model: str = "standin", caa: str = "paper") -> dict:  # fmt: skip
+    from codrone.sim.threads import single_threaded
+
+    single_threaded()
     from codrone.sim.flight import fly_scheduled
     from codrone.sim.latency_files import make_latency
     from codrone.sim.pipeline import Pipeline
@@ -33,14 +39,20 @@ def fly(spec: str, seed: int, difficulty: str, speed: float, trace: str, time_li
     name, _, path = spec.partition("=")
     scheduler = MlpScheduler(path, name) if path else make_scheduler(name)
     latency = make_latency("jetson-nano", "gpu-workstation", trace, 40.0)
-    pipeline = Pipeline(latency, scheduler.nav_colour, 0.25, nav_runtime="onnx",
-                        novelty=reads_extended(scheduler))
+    pipeline = Pipeline(latency, scheduler.nav_colour, 0.25, depth_spec=depth_model,
+                        nav_runtime="onnx", novelty=reads_extended(scheduler))  # fmt: skip
     rec = fly_scheduled(generate_world(seed, difficulty), scheduler, pipeline,
-                        ControlParams(v_max_m_s=speed), time_limit, seed=seed, trace=trace)
+                        ControlParams(v_max_m_s=speed), time_limit, seed=seed, trace=trace,
+                        caa_mode=caa)  # fmt: skip
     depth = sum(v for k, v in rec.actions.items() if "depth" in k)
     return {"scheduler": name, "seed": seed, "difficulty": difficulty, "speed": speed,
-            "distance_m": rec.distance_m, "end": rec.end_reason,
-            "e2e_mean_ms": rec.e2e_ms.get("mean"), "depth_share": depth}  # fmt: skip
+            "trace": trace, "distance_m": rec.distance_m, "end": rec.end_reason,
+            "hit": rec.end_obstacle_kind, "e2e_mean_ms": rec.e2e_ms.get("mean"),
+            "e2e_min_ms": rec.e2e_ms.get("min"), "depth_share": depth}  # fmt: skip
+
+
+def _fly_row(job: tuple) -> dict:
+    return fly(*job)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,24 +61,48 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="7200-7201")
     ap.add_argument("--difficulty", nargs="+", default=["mixed", "medium"])
     ap.add_argument("--speed", nargs="+", type=float, default=[2.0, 3.0])
-    ap.add_argument("--trace", default="bw2")
+    ap.add_argument("--trace", nargs="+", default=["bw2"])
     ap.add_argument("--time-limit", type=float, default=90.0)
+    ap.add_argument("--depth-model", default="standin")
+    ap.add_argument("--caa", choices=("paper", "steer"), default="paper")
+    ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    rows = [fly(s, seed, d, v, args.trace, args.time_limit) for s in args.schedulers
-            for seed in parse_seeds(args.seeds) for d in args.difficulty for v in args.speed]
-    print("| scheduler | flights | mean m | e2e mean ms | depth share | ends |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    jobs = [(s, seed, d, v, tr, args.time_limit, args.depth_model, args.caa)
+            for s in args.schedulers for seed in parse_seeds(args.seeds)
+            for d in args.difficulty for v in args.speed for tr in args.trace]  # fmt: skip
+    if args.workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(args.workers) as pool:
+            rows = list(pool.map(_fly_row, jobs))
+    else:
+        rows = [_fly_row(j) for j in jobs]
+    print("| scheduler | flights | mean m | min m | max m | e2e mean / min ms | depth share "
+          "| ends |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for s in args.schedulers:
         name = s.partition("=")[0]
         mine = [r for r in rows if r["scheduler"] == name]
         ends: dict[str, int] = {}
         for r in mine:
             ends[r["end"]] = ends.get(r["end"], 0) + 1
-        print(f"| {name} | {len(mine)} | {np.mean([r['distance_m'] for r in mine]):.1f} | "
-              f"{np.mean([r['e2e_mean_ms'] for r in mine]):.0f} | "
+        dist = [r["distance_m"] for r in mine]
+        print(f"| {name} | {len(mine)} | {np.mean(dist):.1f} | {min(dist):.1f} | "
+              f"{max(dist):.1f} | {np.mean([r['e2e_mean_ms'] for r in mine]):.0f} / "
+              f"{min(r['e2e_min_ms'] for r in mine):.0f} | "
               f"{np.mean([r['depth_share'] for r in mine]):.2f} | "
               f"{', '.join(f'{k} {v}' for k, v in sorted(ends.items()))} |")
+    cells = sorted({(r["difficulty"], r["speed"], r["trace"]) for r in rows})
+    names = [s.partition("=")[0] for s in args.schedulers]
+    print()
+    print("| world | V m/s | trace | " + " | ".join(names) + " |")
+    print("|" + " --- |" * (3 + len(names)))
+    for d, v, tr in cells:
+        means = [np.mean([r["distance_m"] for r in rows if r["scheduler"] == n
+                          and (r["difficulty"], r["speed"], r["trace"]) == (d, v, tr)])
+                 for n in names]  # fmt: skip
+        print(f"| {d} | {v:g} | {tr} | " + " | ".join(f"{m:.1f}" for m in means) + " |")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1) + "\n")
