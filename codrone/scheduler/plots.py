@@ -80,7 +80,7 @@ def plot_curves(summaries: list[str | Path], png: str | Path) -> Path:
         x = np.array([e["step"] for e in c])
         per = np.array([e["return"] / max(e["length"], 1) for e in c])
         n = np.array([e["length"] for e in c], float)
-        label = f"{s.get('name', s['action_set'])}, reward {s['reward']}"
+        label = f"{s.get('name', s['action_set'])}, reward {s['reward']}, seed {s.get('seed', 0)}"
         ax[0].plot(x, per, ".-", alpha=0.7, label=label)
         ax[1].plot(x, n, ".-", alpha=0.7, label=label)
     ax[0].set_ylabel("return per decision")
