@@ -38,7 +38,7 @@ from companion.setpoints import SetpointStreamer
 from navcore.caa import CaaParams, ControlParams, ControlState, velocity_command
 from navcore.decision import NavDecision, Policy
 from navcore.motion_stop import grid_pose
-from navcore.pose import Pose
+from navcore.pose import Pose, is_finite
 from navcore.steer import CaaState, Grid, Mode, adjust, remember
 from runtime_kit.notify import ServiceNotifier
 
@@ -207,7 +207,7 @@ class DecisionLoop:
         # The pose when the reply came, not at capture: frames carry no pose, and the
         # drone moves a latency's worth (≈ 0.1 m at 1 m/s) in between.
         pose = self.poses.pose() if self.poses is not None else None
-        if pose is None or not all(map(math.isfinite, (pose.north_m, pose.east_m, pose.yaw_deg))):
+        if pose is None or not is_finite(pose):
             self._grids = ()  # a grid with no pose cannot be laid over the next
             return
         heading, position = grid_pose(pose)

@@ -116,24 +116,22 @@ class OnnxNavNet:
     def predict_features(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
         """(s, p, f) for one image, as ``NavNetPolicy.predict_features``: f the (128,)
         penultimate features. Raises ValueError on an export without them."""
-        if not self.has_features:
-            raise ValueError("this ONNX export has no features output `f`: re-export it "
-                             "(python -m companion.navnet_onnx)")  # fmt: skip
-        s, p, f = self.session.run(["s", "p", "f"],
-                                   {"image": preprocess(rgb, self.colour)[None]})  # fmt: skip
-        return (float(np.clip(s[0], -1, 1)), float(np.clip(p[0], 0, 1)),
-                np.asarray(f[0], np.float32))  # fmt: skip
+        return self._predict_with(rgb, "f", self.has_features, "features output `f`")
 
     def predict_map(self, rgb: np.ndarray) -> tuple[float, float, np.ndarray]:
         """(s, p, h) for one image, as ``NavNetPolicy.predict_map``: h the (128, 7, 7)
         feature map. Raises ValueError on an export without it."""
-        if not self.has_map:
-            raise ValueError("this ONNX export has no feature-map output `h`: re-export it "
+        return self._predict_with(rgb, "h", self.has_map, "feature-map output `h`")
+
+    def _predict_with(self, rgb: np.ndarray, output: str, has: bool,
+                      what: str) -> tuple[float, float, np.ndarray]:  # fmt: skip
+        if not has:
+            raise ValueError(f"this ONNX export has no {what}: re-export it "
                              "(python -m companion.navnet_onnx --features)")  # fmt: skip
-        s, p, h = self.session.run(["s", "p", "h"],
-                                   {"image": preprocess(rgb, self.colour)[None]})  # fmt: skip
+        s, p, extra = self.session.run(["s", "p", output],
+                                       {"image": preprocess(rgb, self.colour)[None]})  # fmt: skip
         return (float(np.clip(s[0], -1, 1)), float(np.clip(p[0], 0, 1)),
-                np.asarray(h[0], np.float32))  # fmt: skip
+                np.asarray(extra[0], np.float32))  # fmt: skip
 
     def decide(self, frame: CameraFrame) -> NavDecision:
         s, p = self.predict(frame.rgb)

@@ -43,15 +43,11 @@ import numpy as np
 
 from navcore.frame import CameraFrame
 from navcore.motion_stop import UNSEEN_NOTE, MotionCheck, check_motion, stop_result
-from navcore.pose import Pose, off_target, primitive_timeout_s
+from navcore.pose import Pose, is_finite, off_target, primitive_timeout_s
 from navcore.steer import Grid
 
 log = logging.getLogger(__name__)
 NO_DEPTH_NOTE = "not checked for obstacles: no fresh depth from the edge"
-
-
-def _finite(pose: Pose) -> bool:
-    return all(math.isfinite(x) for x in (pose.north_m, pose.east_m, pose.down_m, pose.yaw_deg))
 
 
 class ExecutorError(RuntimeError):
@@ -171,7 +167,7 @@ class CompanionVlmExecutor:
         pose = self.poses.pose()
         if pose is None:
             raise ExecutorError("no position or heading from telemetry")
-        if not _finite(pose):  # no estimate: NaN never reaches a target or a timeout
+        if not is_finite(pose):  # no estimate: NaN never reaches a target or a timeout
             raise ExecutorError(f"position or heading not finite: {pose}")
         return pose
 
@@ -207,7 +203,7 @@ class CompanionVlmExecutor:
         self._check_authority()
         start = self._pose()
         target = command.target
-        if not _finite(target):
+        if not is_finite(target):
             raise ExecutorError(f"target not finite: {target}")
         timeout = min(primitive_timeout_s(start, target, q.speed_m_s, q.yaw_rate_deg_s,
                                           q.timeout_margin_s), budget)  # fmt: skip

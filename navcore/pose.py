@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -18,6 +19,11 @@ class Pose:
     def altitude_m(self) -> float:
         """Height above home, m."""
         return -self.down_m
+
+
+def is_finite(pose: Pose) -> bool:
+    """Every coordinate and the heading are finite numbers (a lost estimate is not)."""
+    return all(math.isfinite(x) for x in (pose.north_m, pose.east_m, pose.down_m, pose.yaw_deg))
 
 
 def heading_error_deg(a_deg: float, b_deg: float) -> float:

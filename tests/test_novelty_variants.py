@@ -31,11 +31,15 @@ def test_each_variant_scores_one_at_the_99th_percentile(tmp_path, world, variant
     assert m.flops() == score_flops(m.stats) > 0
 
 
+def mean_and_position(tmp_path, train) -> dict[str, NoveltyModel]:
+    return {v: NoveltyModel(save_stats(tmp_path / f"{v}.npz", fit_stats(train, v), {}))
+            for v in ("mean", "position")}  # fmt: skip
+
+
 def test_an_obstacle_in_an_unseen_place_scores_under_position_not_mean(tmp_path, world):
     pattern, train = world
     rng = np.random.default_rng(8)  # each test its own draws
-    models = {v: NoveltyModel(save_stats(tmp_path / f"{v}.npz", fit_stats(train, v), {}))
-              for v in ("mean", "position")}  # fmt: skip
+    models = mean_and_position(tmp_path, train)
     normal = _world(rng, 300, pattern)
     moved = _world(rng, 300, pattern)
     for x in moved:  # one patch shows what another position shows: the average is unchanged
@@ -49,8 +53,7 @@ def test_an_obstacle_in_an_unseen_place_scores_under_position_not_mean(tmp_path,
 def test_one_off_distribution_position_counts_more_under_position(tmp_path, world):
     pattern, train = world
     rng = np.random.default_rng(8)  # each test its own draws
-    models = {v: NoveltyModel(save_stats(tmp_path / f"{v}.npz", fit_stats(train, v), {}))
-              for v in ("mean", "position")}  # fmt: skip
+    models = mean_and_position(tmp_path, train)
     normal = _world(rng, 300, pattern)
     planted = normal.copy()
     direction = rng.normal(size=128)

@@ -66,19 +66,24 @@ class Camera2:
         return CameraFrame(self.seq, time.time(), np.zeros((8, 8, 3), np.uint8))
 
 
+async def navigate_for(loop: DecisionLoop, streamer: SetpointStreamer, seconds: float) -> None:
+    """Run the loop and the stream for ``seconds``, then stop them and settle the log."""
+    loop.start_navigation()
+    tasks = [asyncio.create_task(loop.run()), asyncio.create_task(streamer.run())]
+    await asyncio.sleep(seconds)
+    for t in tasks:
+        t.cancel()
+    await asyncio.sleep(0.05)
+    await loop.flush_log()
+
+
 @pytest.mark.parametrize(("mode", "branch"), [("paper", "stop"), ("steer", "gap")])
 async def test_decision_log_records_the_branch_that_acted(tmp_path, mode, branch):
     streamer = SetpointStreamer(RecordingSink(), 50.0, fly_while_fresh(0.3))
     log = DecisionLog(tmp_path / "d.jsonl")
     loop = DecisionLoop(Camera2(), GridPolicy(), streamer, ControlParams(), 20.0, 0.5, log,
                         ServiceNotifier(), caa_mode=mode, poses=Vehicle(START))  # fmt: skip
-    loop.start_navigation()
-    tasks = [asyncio.create_task(loop.run()), asyncio.create_task(streamer.run())]
-    await asyncio.sleep(0.4)
-    for t in tasks:
-        t.cancel()
-    await asyncio.sleep(0.05)
-    await loop.flush_log()
+    await navigate_for(loop, streamer, 0.4)
     log.close()
     rows = read_decision_log(tmp_path / "d.jsonl")
     assert rows and rows[0]["caa_branch"] == branch
@@ -94,13 +99,7 @@ async def test_the_loop_keeps_no_grids_for_the_executor_without_a_pose(tmp_path)
     loop = DecisionLoop(Camera2(), GridPolicy(), streamer, ControlParams(), 20.0, 0.5,
                         DecisionLog(tmp_path / "d.jsonl"), ServiceNotifier(), caa_mode="steer",
                         poses=Vehicle(None))  # fmt: skip
-    loop.start_navigation()
-    tasks = [asyncio.create_task(loop.run()), asyncio.create_task(streamer.run())]
-    await asyncio.sleep(0.3)
-    for t in tasks:
-        t.cancel()
-    await asyncio.sleep(0.05)
-    await loop.flush_log()
+    await navigate_for(loop, streamer, 0.3)
     assert loop.latest_occupancy() is not None  # the paper's stop still has its grid
     assert loop.latest_grids() is None
 
