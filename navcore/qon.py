@@ -53,6 +53,20 @@ def qon(direction_depths_m: list[float] | np.ndarray, eps_m: float = DEFAULT_EPS
     return float(np.mean(d >= eps_m))
 
 
+def clear_at_speed(
+    clearance_m: float, forward_m_s: float, eps_m: float = DEFAULT_EPS_M, horizon_s: float = 2.0
+) -> bool:
+    """Eq. 2's indicator with the clearance scaled to the commanded speed: the commanded
+    direction has at least ``max(eps_m, forward_m_s · horizon_s)`` of true depth, so at
+    3 m/s the drone must see 6 m clear, not the 3 m that almost every decision has (the
+    paper's ε saturates in these worlds, docs/scheduler.md). ``horizon_s``: about the
+    stopping time plus the CAA's reaction time."""
+    if not (math.isfinite(forward_m_s) and horizon_s >= 0.0):
+        raise ValueError(f"forward_m_s must be finite and horizon_s >= 0, got "
+                         f"{forward_m_s}, {horizon_s}")  # fmt: skip
+    return clearance_m >= max(eps_m, forward_m_s * horizon_s)
+
+
 @dataclass
 class QonMeter:
     """Accumulates X_t(g(θ_pred)) over a flight; ``value`` is the flight's QoN."""
@@ -63,7 +77,13 @@ class QonMeter:
 
     def add(self, true_depth_m: np.ndarray, s: float) -> float:
         """Record one decision; returns its X_t (m)."""
-        x = direction_depth(true_depth_m, s, self.params)
+        return self.add_clearance(
+            column_clearance(np.asarray(true_depth_m, np.float32), self.params), s
+        )
+
+    def add_clearance(self, clearance_m: np.ndarray, s: float) -> float:
+        """:meth:`add` on a column clearance already computed (``column_clearance``)."""
+        x = float(clearance_m[direction_column(s, len(clearance_m))])
         self.depths_m.append(x)
         return x
 

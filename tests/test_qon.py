@@ -8,7 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from navcore.caa import occupancy_window
-from navcore.qon import QonMeter, direction_column, direction_depth, qon
+from navcore.degage import column_clearance
+from navcore.qon import QonMeter, clear_at_speed, direction_column, direction_depth, qon
 
 
 def scene(obstacle_cols: slice, dist: float) -> np.ndarray:
@@ -84,3 +85,19 @@ def test_caa_with_true_depth_stops_before_a_wall_that_navnet_flies_into(with_dep
         assert record.qon > 0.9  # it stopped before the wall came within 3 m
     else:
         assert record.end_reason == "collision"
+
+
+def test_clear_at_speed_scales_the_clearance_with_the_command():
+    assert clear_at_speed(3.5, 1.0)  # below 1.5 m/s the paper's 3 m holds
+    assert not clear_at_speed(5.0, 3.0)  # at 3 m/s two seconds ahead is 6 m
+    assert clear_at_speed(6.0, 3.0)
+    assert not clear_at_speed(2.9, 0.0)  # a stop still needs the paper's ε
+    with pytest.raises(ValueError):
+        clear_at_speed(10.0, float("nan"))
+
+
+def test_meter_on_a_computed_clearance_matches_the_depth_map():
+    depth = scene(slice(40, 60), 2.0)
+    a, b = QonMeter(), QonMeter()
+    assert a.add(depth, -0.5) == b.add_clearance(column_clearance(depth, b.params), -0.5)
+    assert a.value == b.value

@@ -58,3 +58,25 @@ def test_extended_state_sees_novelty_speed_and_the_depth_reply(runtime):
         assert obs[6] < 1.0  # a depth reply, recent
     finally:
         e.close()
+
+
+def test_safe_rate_pays_the_commanded_speed_where_the_commanded_way_is_clear():
+    e = SchedulerEnv(episode_s=3.0, seeds=[100], reward="safe-rate", caa="steer")
+    try:
+        e.reset(seed=5)
+        assert e.flight is not None and e.flight.caa_mode == "steer"
+        rewards, done = [], False
+        while not done:
+            _, reward, term, trunc, _ = e.step(0)  # onboard, every frame
+            rewards.append(reward)
+            done = term or trunc
+        assert all(0.0 <= r <= 1.0 for r in rewards)
+        # From rest the command ramps up: the first decision earns a fraction of the last.
+        assert rewards[0] < 0.5 < rewards[-1]
+    finally:
+        e.close()
+
+
+def test_an_unknown_caa_is_refused():
+    with pytest.raises(ValueError):
+        SchedulerEnv(episode_s=1.0, seeds=[100], caa="swerve")

@@ -91,3 +91,18 @@ def test_eval_flights_writes_records_and_aggregates(tmp_path):
     rec = result["runs"][0]["records"][0]
     assert {"seed", "distance_m", "end_reason", "duration_s", "decision_latency_ms"} <= set(rec)
     assert result["runs"][0]["aggregate"]["flights"] == 1
+
+
+def test_decisions_say_what_is_near_and_how_clear_the_commanded_direction_is():
+    timeline = []
+    rec = fly(wall_world(15.0), Constant(), caa.ControlParams(v_max_m_s=2.0), time_limit_s=60.0,
+              timeline=timeline)  # fmt: skip
+    assert rec.end_reason == "collision"
+    # The wall (a seen kind) is within 10 m for the last ~5 s before contact, nothing before.
+    first = next(i for i, d in enumerate(timeline) if d.near != "none")
+    assert 20 < first < len(timeline) - 40
+    assert {d.near for d in timeline[:first]} == {"none"}
+    assert {d.near for d in timeline[first:]} == {"seen"}
+    assert rec.depth_by_near == {"none": [0, first], "seen": [0, len(timeline) - first]}
+    assert 0.0 < timeline[-1].command_depth_m < 2.0 < timeline[0].command_depth_m
+    assert timeline[-1].forward_m_s == pytest.approx(2.0, abs=0.1)  # NavNet blind: full speed

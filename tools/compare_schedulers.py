@@ -48,7 +48,23 @@ def fly(spec: str, seed: int, difficulty: str, speed: float, trace: str, time_li
     return {"scheduler": name, "seed": seed, "difficulty": difficulty, "speed": speed,
             "trace": trace, "distance_m": rec.distance_m, "end": rec.end_reason,
             "hit": rec.end_obstacle_kind, "e2e_mean_ms": rec.e2e_ms.get("mean"),
-            "e2e_min_ms": rec.e2e_ms.get("min"), "depth_share": depth}  # fmt: skip
+            "e2e_min_ms": rec.e2e_ms.get("min"), "depth_share": depth,
+            "depth_by_near": rec.depth_by_near}  # fmt: skip
+
+
+def _near_novel(rows: list[dict]) -> str:
+    """Pooled depth share of decisions within 10 m of a novel obstacle / all others, and
+    their ratio (codrone.sim.flight.near_class)."""
+    near, other = [0, 0], [0, 0]
+    for r in rows:
+        for cls, (with_depth, n) in r["depth_by_near"].items():
+            acc = near if cls == "novel" else other
+            acc[0], acc[1] = acc[0] + with_depth, acc[1] + n
+    if near[1] == 0:
+        return "– (no decision near one)"
+    a, b = near[0] / near[1], other[0] / max(other[1], 1)
+    ratio = f"{a / b:.1f}×" if b > 0 else ("∞" if a > 0 else "–")
+    return f"{a:.2f} / {b:.2f} ({ratio}, {near[1]} near)"
 
 
 def _fly_row(job: tuple) -> dict:
@@ -79,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         rows = [_fly_row(j) for j in jobs]
     print("| scheduler | flights | mean m | min m | max m | e2e mean / min ms | depth share "
-          "| ends |")  # fmt: skip
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+          "| depth share near novel / elsewhere | ends |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for s in args.schedulers:
         name = s.partition("=")[0]
         mine = [r for r in rows if r["scheduler"] == name]
@@ -91,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {len(mine)} | {np.mean(dist):.1f} | {min(dist):.1f} | "
               f"{max(dist):.1f} | {np.mean([r['e2e_mean_ms'] for r in mine]):.0f} / "
               f"{min(r['e2e_min_ms'] for r in mine):.0f} | "
-              f"{np.mean([r['depth_share'] for r in mine]):.2f} | "
+              f"{np.mean([r['depth_share'] for r in mine]):.2f} | {_near_novel(mine)} | "
               f"{', '.join(f'{k} {v}' for k, v in sorted(ends.items()))} |")
     cells = sorted({(r["difficulty"], r["speed"], r["trace"]) for r in rows})
     names = [s.partition("=")[0] for s in args.schedulers]

@@ -16,7 +16,17 @@ and a bandwidth trace.
   the road. ``qon-rate`` (the departure the shipped policies use, docs/scheduler.md) pays
   the indicator × 0.1 s / the time the decision held the pipeline (capture to the next
   capture), so a step carries the paper's "more good decisions per second" incentive
-  directly, plus the same ``-collision_penalty``.
+  directly, plus the same ``-collision_penalty``. ``safe-rate`` (ours): ``qon-rate`` with
+  the indicator read where the CAA sent the drone (its filtered direction, not NavNet's
+  raw one) against a clearance scaled to the commanded speed
+  (:func:`navcore.qon.clear_at_speed`), times the commanded speed over V_max: the paper's
+  indicator saturates (≥ 3 m ahead almost always), so nothing paid for depth; here a
+  decision flown fast into what lies within two seconds earns nothing, and a stop earns
+  nothing either, so depth pays where it turns or slows the drone in time and costs its
+  latency elsewhere.
+
+``caa``: the CAA the training flights run (``paper`` or ``steer``, navcore.steer), as the
+method the actor will fly in.
 
 Each reset draws a world seed from ``seeds``, a world kind from ``difficulty`` and a
 speed from ``speed_m_s`` when they are tuples, (held out from the evaluation's ≥ 3000), a
@@ -34,10 +44,12 @@ from codrone.sim.flight import SimFlight
 from codrone.sim.latency_files import make_latency
 from codrone.sim.pipeline import Pipeline
 from navcore.caa import ControlParams
+from navcore.qon import clear_at_speed
 from navcore.scheduler import ACTION_SETS, STATE_SIZES
+from navcore.steer import check_mode
 from sitl_bridge.world import generate_world
 
-REWARDS = ("qon", "qon+safety", "qon-rate")
+REWARDS = ("qon", "qon+safety", "qon-rate", "safe-rate")
 TRAIN_SEEDS = range(100, 3000)
 FAIL_ENDS = ("collision", "deviation")
 
@@ -63,11 +75,13 @@ class SchedulerEnv(gym.Env):
         state: str = "paper",
         nav_runtime: str = "torch",
         depth_model: str = "standin",
+        caa: str = "paper",
     ) -> None:
         if family not in ACTION_SETS or reward not in REWARDS or state not in STATE_SIZES:
             raise ValueError(f"family in {sorted(ACTION_SETS)}, reward in {REWARDS}, "
                              f"state in {sorted(STATE_SIZES)}")  # fmt: skip
         self.state, self.n_inputs = state, STATE_SIZES[state]
+        self.caa = check_mode(caa)
         self.family, self.actions = family, ACTION_SETS[family]
         self.seeds, self.traces = list(seeds), tuple(traces)
         # Several speeds or world kinds: each reset draws one (after the seed and trace).
@@ -104,10 +118,11 @@ class SchedulerEnv(gym.Env):
         self.flight = SimFlight(
             generate_world(world_seed, self.difficulty), self._pipeline, self.control,
             time_limit_s=self.episode_s, seed=int(rng.integers(2**31)), link_offset_s=offset,
+            caa_mode=self.caa,
         )  # fmt: skip
         self._last_distance = 0.0
         info = {"world_seed": world_seed, "trace": trace, "offset_s": offset,
-                "difficulty": self.difficulty, "speed_m_s": self.control.v_max_m_s}
+                "difficulty": self.difficulty, "speed_m_s": self.control.v_max_m_s}  # fmt: skip
         return self._obs(), info
 
     def step(self, action):
@@ -118,7 +133,10 @@ class SchedulerEnv(gym.Env):
         if decision is not None:
             reward = float(decision.qon_ok)
             info = {"e2e_s": decision.e2e_s, "where": decision.where, "action": decision.action}
-        if self.reward_kind == "qon-rate" and decision is not None:
+        if self.reward_kind == "safe-rate" and decision is not None:
+            v = decision.forward_m_s
+            reward = clear_at_speed(decision.command_depth_m, v) * v / self.control.v_max_m_s
+        if self.reward_kind in ("qon-rate", "safe-rate") and decision is not None:
             held = max(self.flight.t - decision.t_capture_s, 0.1)
             reward *= 0.1 / held
             info["held_s"] = held

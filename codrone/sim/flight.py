@@ -34,9 +34,10 @@ import numpy as np
 
 from codrone.sim.pipeline import Outcome, Pipeline, PolicyPipeline
 from navcore import caa
+from navcore.degage import column_clearance
 from navcore.frame import CameraFrame
 from navcore.invocation import risk_ahead
-from navcore.qon import QonMeter
+from navcore.qon import QonMeter, direction_column
 from navcore.scheduler import Action, Scheduler, StateTracker
 from navcore.steer import CaaState, check_mode
 from navcore.steer import adjust as caa_adjust
@@ -99,6 +100,10 @@ class FlightRecord:
     caa: str = "paper"
     caa_branches: dict = field(default_factory=dict)
     min_clearance_m: float = math.inf
+    # Decisions by what the drone was within NEAR_M of (``near_class``: "novel", "moving",
+    # "seen", "none"), each [with depth, all]: whether depth is asked for where NavNet is
+    # blind.
+    depth_by_near: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -125,6 +130,9 @@ class DecisionInfo:
     # The invocation strategy's reading of the depth map (navcore.invocation.risk_ahead)
     risk_ahead: float | None = None
     vlm_trigger: str | None = None  # on a "vlm-session" row: the trigger that started it
+    forward_m_s: float = 0.0  # the CAA's forward command after this decision
+    command_depth_m: float = math.inf  # true clearance in the CAA's commanded direction
+    near: str = "none"  # near_class at the flown time
 
 
 def to_camera_frame(frame: Frame) -> CameraFrame:
@@ -151,6 +159,18 @@ def obstacle_ahead(sim: SimCore, reach_m: float = 15.0, half_width_m: float = 2.
         if -r <= ahead <= reach_m + r and abs(across) <= half_width_m + r and ahead < best_ahead:
             best, best_ahead = o, ahead
     return best
+
+
+NEAR_M = 10.0
+
+
+def near_class(truth, near_m: float = NEAR_M) -> str:
+    """What the drone is within ``near_m`` of (the nearest obstacle's box, 3-D, from the
+    ground truth): "novel" (a kind NavNet never saw, moving or not), "moving", "seen", or
+    "none"."""
+    if not truth.nearest_obstacle_m <= near_m:
+        return "none"
+    return "novel" if truth.nearest_novel else "moving" if truth.nearest_moving else "seen"
 
 
 def take_off(sim: SimCore, altitude_m: float) -> None:
@@ -212,6 +232,7 @@ class SimFlight:
         self.qon = QonMeter()
         self.progress: deque[tuple[float, float]] = deque([(0.0, 0.0)])
         self.truth = self.sim.last_truth
+        self.depth_by_near: dict[str, list[int]] = {}
         self.frame: Frame | None = None  # the newest render
         self.max_lat, self.decisions, self.off_road_steps = 0.0, 0, 0
         self.e2e: list[float] = []
@@ -329,7 +350,14 @@ class SimFlight:
         self.branches[step.branch] = self.branches.get(step.branch, 0) + 1
         cmd = caa.velocity_command(self.state, self.control)
         self.sim.vehicle.set_velocity_body(cmd.forward_m_s, 0.0, 0.0, cmd.yaw_rate_rad_s)
-        x = self.qon.add(self.frame.depth_m, d.s)  # type: ignore[union-attr]
+        clearance = column_clearance(self.frame.depth_m, self.qon.params)  # type: ignore[union-attr]
+        x = self.qon.add_clearance(clearance, d.s)
+        s_cmd = self.state.theta_rad / (math.pi / 2.0)
+        x_cmd = float(clearance[direction_column(s_cmd, len(clearance))])
+        near = near_class(self.truth)
+        counts = self.depth_by_near.setdefault(near, [0, 0])
+        counts[0] += d.occupancy is not None
+        counts[1] += 1
         self.tracker.update(self.state.theta_rad, d.p, cmd.forward_m_s)
         if out.novelty is not None:
             self.tracker.observe_novelty(out.novelty)
@@ -344,10 +372,11 @@ class SimFlight:
         self.fallbacks += out.reason is not None
         w = self.tracker.w_mbit_s
         sent = out.action.quality if out.action.where == "edge" else 0
-        ahead = None if d.occupancy is None else risk_ahead(d.occupancy)
+        risk = None if d.occupancy is None else risk_ahead(d.occupancy)
         info = DecisionInfo(tc, self.t, out.e2e_s, out.where, out.action.label, out.reason,
                             d.s, d.p, x, x >= self.qon.eps_m, w, d.occupancy is not None,
-                            sent, step.branch, ahead)  # fmt: skip
+                            sent, step.branch, risk, forward_m_s=cmd.forward_m_s,
+                            command_depth_m=x_cmd, near=near)  # fmt: skip
         self._wait_for_frame(self.t)
         self._read_bandwidth()
         return info
@@ -427,6 +456,7 @@ class SimFlight:
             caa=self.caa_mode,
             caa_branches=dict(sorted(self.branches.items())),
             min_clearance_m=float(self.min_clearance_m),
+            depth_by_near={k: list(v) for k, v in sorted(self.depth_by_near.items())},
         )  # fmt: skip
 
     def close(self) -> None:

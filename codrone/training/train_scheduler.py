@@ -93,11 +93,13 @@ def train_scheduler(
     speeds: tuple[float, ...] = (2.0,),
     nav_runtime: str = "torch",
     depth_model: str = "standin",
+    caa: str = "paper",
 ) -> dict[str, Any]:
     """Train, export, plot; returns a summary (also written beside ``out`` as JSON).
     ``nav_runtime``: what NavNet runs on in the training flights (onnx: the shipped
     export the evaluator flies, ~4-7x cheaper a decision; codrone.sim.navnet_runtime);
-    ``depth_model``: the depth network of depth-assisted decisions (edge.depth.registry)."""
+    ``depth_model``: the depth network of depth-assisted decisions (edge.depth.registry);
+    ``caa``: the CAA of the training flights (paper or steer)."""
     import torch
     from stable_baselines3 import A2C
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
@@ -106,7 +108,7 @@ def train_scheduler(
     torch.manual_seed(seed)
     kwargs = {"family": family, "reward": reward, "episode_s": episode_s, "state": state,
               "difficulty": tuple(difficulties), "speed_m_s": tuple(speeds),
-              "nav_runtime": nav_runtime, "depth_model": depth_model}
+              "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa}  # fmt: skip
     thunks = [_make_env(i, seed, kwargs) for i in range(envs)]
     venv = (SubprocVecEnv(thunks, start_method="forkserver") if vec == "subproc"
             else DummyVecEnv(thunks))  # fmt: skip
@@ -140,10 +142,11 @@ def train_scheduler(
                f"--difficulty {' '.join(difficulties)} "
                f"--speed {' '.join(f'{v:g}' for v in speeds)}"
                + (f" --nav-runtime {nav_runtime}" if nav_runtime != "torch" else "")
-               + (f" --depth-model {depth_model}" if depth_model != "standin" else ""))
+               + (f" --depth-model {depth_model}" if depth_model != "standin" else "")
+               + (f" --caa {caa}" if caa != "paper" else ""))  # fmt: skip
     meta = {"name": name, "action_set": family, "state": state, "reward": reward, "steps": steps,
             "difficulties": list(difficulties), "speeds": list(speeds),
-            "nav_runtime": nav_runtime, "depth_model": depth_model, "seed": seed,
+            "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa, "seed": seed,
             "episode_s": episode_s, "novelty_stats": _novelty_stats(state, family),
             "command": command}  # fmt: skip
     path = export_actor(model, out, meta)
@@ -209,12 +212,15 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=10_000, help="decisions to train on")
     p.add_argument("--envs", type=int, default=2, help="environment processes")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--reward", choices=("qon", "qon+safety", "qon-rate"), default="qon-rate")
+    p.add_argument("--reward", choices=("qon", "qon+safety", "qon-rate", "safe-rate"),
+                   default="qon-rate",
+                   help="safe-rate: qon-rate on the CAA's commanded direction at a "
+                        "speed-scaled clearance, times speed (docs/scheduler.md)")  # fmt: skip
     p.add_argument("--episode-s", type=float, default=60.0, help="flight length, sim s")
     p.add_argument("--difficulty", nargs="+", default=["medium"],
                    help="world kinds (levels or mixes), one drawn per episode")
     p.add_argument("--speed", nargs="+", type=float, default=[2.0],
-                   help="V_max values, m/s, one drawn per episode")
+                   help="V_max values, m/s, one drawn per episode")  # fmt: skip
     p.add_argument("--state", choices=sorted(STATE_SIZES), default="paper",
                    help="paper: <θ, p, ap, w> (a2c-paper); extended: + novelty, depth risk "
                         "and age, speed (a2c)")  # fmt: skip
@@ -223,6 +229,8 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
                         "evaluator flies, several times cheaper)")  # fmt: skip
     p.add_argument("--depth-model", default="standin",
                    help="depth network of depth-assisted decisions: standin or standin:FILE")
+    p.add_argument("--caa", choices=("paper", "steer"), default="paper",
+                   help="the CAA of the training flights (the one the actor will fly with)")
     p.add_argument("--out", default=None, help="weights (.npz; default out/scheduler/)")
     p.add_argument("--plot", default=None, help="learning-curve PNG (default beside --out)")
 
@@ -237,7 +245,8 @@ def run_train_scheduler_cli(args: argparse.Namespace) -> int:
     s = train_scheduler(args.family, args.steps, args.envs, args.seed, args.reward,
                         args.episode_s, out, args.plot, state=args.state,
                         difficulties=tuple(args.difficulty), speeds=tuple(args.speed),
-                        nav_runtime=args.nav_runtime, depth_model=args.depth_model)  # fmt: skip
+                        nav_runtime=args.nav_runtime, depth_model=args.depth_model,
+                        caa=args.caa)  # fmt: skip
     ends: dict[str, int] = {}
     for c in s["curve"]:
         ends[c["end"]] = ends.get(c["end"], 0) + 1
