@@ -24,6 +24,7 @@ from codrone.paper_eval.config import DEFAULT_CONFIG, ConfigError, load_config, 
 from codrone.paper_eval.grid import FlightSpec, case_study_spec, expand, flight_key
 from codrone.paper_eval.realtime import agree, run_spot_check, spot_check_specs
 from codrone.paper_eval.report import ReportInputs, write_report
+from codrone.paper_eval.runlog import read_header, read_runs
 from codrone.paper_eval.runner import run_flights
 from codrone.paper_eval.store import ResultStore, code_version
 
@@ -241,6 +242,12 @@ def test_quick_runs_every_method_end_to_end_and_a_second_run_flies_nothing(tmp_p
     assert all(c["verdict"] != NOT_MEASURED for c in claims.values()), claims
     assert main(argv) == 0
     assert "0 flown" in capsys.readouterr().out
+    # RUN.md's header: the flights stored, the wall time of the run that flew them only.
+    runs = read_runs(out / "runs.jsonl")
+    assert [r["flown"] for r in runs] == [11, 0]
+    head = read_header(out / "RUN.md")
+    assert head["flights"] == "11" and head["code_version"] == runs[0]["code_version"]
+    assert float(head["wall_min"]) == round(runs[0]["wall_s"] / 60.0, 1)
 
 
 def test_ray_flies_the_same_flights_into_the_store(tmp_path, capsys):

@@ -17,6 +17,7 @@ import argparse
 import dataclasses
 import logging
 import shlex
+import time
 from pathlib import Path
 from typing import Any
 
@@ -81,12 +82,12 @@ def _override(grid: GridConfig, args: argparse.Namespace, cfg: PaperConfig) -> G
 
 
 def run_paper_cli(args: argparse.Namespace) -> int:
-    from codrone.paper_eval import capabilities
+    from codrone.paper_eval import capabilities, runlog
     from codrone.paper_eval.config import ConfigError, load_config
     from codrone.paper_eval.grid import case_study_spec, expand
     from codrone.paper_eval.report import ReportInputs, write_report
     from codrone.paper_eval.runner import run_flights
-    from codrone.paper_eval.store import ResultStore
+    from codrone.paper_eval.store import ResultStore, code_version, git_describe
 
     if args.workers < 1 or (args.limit is not None and args.limit < 0):
         log.error("--workers must be >= 1 and --limit >= 0")
@@ -114,6 +115,7 @@ def run_paper_cli(args: argparse.Namespace) -> int:
     run_info = {}
     if not args.report_only:
         where = f"Ray {args.ray}" if args.ray else f"{args.workers} local process(es)"
+        started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         try:
             summary = run_flights(specs + ([case] if case else []), store, args.workers,
                                   args.ray, not args.no_progress, args.limit)  # fmt: skip
@@ -128,6 +130,10 @@ def run_paper_cli(args: argparse.Namespace) -> int:
             f"{summary.planned} flights planned: {summary.already_stored} already stored, "
             f"{summary.flown} flown, {len(summary.failed)} failed, {summary.wall_s:.0f} s"
         )
+        runlog.append_run(out / "runs.jsonl", started_at=started, wall_s=summary.wall_s,
+                          flown=summary.flown, already_stored=summary.already_stored,
+                          failed=len(summary.failed), where=where, quick=bool(args.quick),
+                          git=git_describe(), code_version=code_version())  # fmt: skip
     if case is not None and not args.report_only and not args.no_record:
         _record_case_study(case, store, out)
     if args.spot_check:
@@ -141,7 +147,25 @@ def run_paper_cli(args: argparse.Namespace) -> int:
                           args.nav_runs)  # fmt: skip
     path = write_report(inputs, store, out)
     print(f"report written to {path}")
+    _write_run_header(out, store, specs + ([case] if case else []))
     return 1 if run_info.get("failed") else 0
+
+
+def _write_run_header(out: Path, store: Any, specs: list) -> None:
+    """RUN.md's first lines from the run log, when a run of this code version flew here
+    (an old grid's report, rewritten, keeps the header it has)."""
+    from codrone.paper_eval import runlog
+    from codrone.paper_eval.grid import flight_key
+    from codrone.paper_eval.store import code_version, git_describe
+
+    version, keys = code_version(), store.keys()
+    runs = runlog.read_runs(out / "runs.jsonl")
+    if not any(r.get("code_version") == version and r.get("flown", 0) > 0 for r in runs):
+        return
+    stored = sum(flight_key(s, version) in keys for s in specs)
+    fields = runlog.header(runs, stored, git_describe(), version)
+    print(f"{runlog.write_header(out / 'RUN.md', fields)}: "
+          + ", ".join(f"{k} {v}" for k, v in fields.items()))
 
 
 def _one_flight(args: argparse.Namespace, store: Any, out: Path) -> int:

@@ -1,0 +1,100 @@
+"""The grid's run log and RUN.md's machine-readable header.
+
+Every ``codrone eval paper`` that flies appends one JSON line to ``runs.jsonl`` beside the
+store: when it started and ended, its wall time, how many flights it flew and found
+stored, the processes and cores, the git commit and the code version. A grid flown in
+several runs (the store resumes) has several lines; its wall time is their sum over the
+runs that flew this code version.
+
+:func:`write_header` puts the figures on RUN.md's first lines, ``key: value`` each, so a
+script reads them without parsing prose; what the author wrote below the header is kept:
+
+    wall_min: 117.4
+    flights: 2161
+    cores: 2
+    git: 1a2b3c4
+    code_version: 0986aed1c593760b
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+HEADER_KEYS = ("wall_min", "flights", "cores", "git", "code_version")
+
+
+def append_run(path: str | Path, **fields: Any) -> dict[str, Any]:
+    """Append one run's line (``fields`` plus ``cores`` and ``finished_at``) to ``path``."""
+    finished = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    row = {"cores": os.cpu_count(), "finished_at": finished, **fields}
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with p.open("a") as f:
+        f.write(json.dumps(row, sort_keys=True) + "\n")
+    return row
+
+
+def read_runs(path: str | Path) -> list[dict[str, Any]]:
+    """The run lines of ``path`` ([] when there is none). A line that is not a JSON object
+    (torn by a crash, edited by hand) is skipped with a warning naming it: the header then
+    leaves that run out rather than a finished grid failing at its last step."""
+    p = Path(path)
+    if not p.exists():
+        return []
+    rows = []
+    for n, line in enumerate(p.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            log.warning("%s:%d: not JSON (%s), skipped", p, n, exc.msg)
+            continue
+        if not isinstance(row, dict):
+            log.warning("%s:%d: not a JSON object, skipped", p, n)
+            continue
+        rows.append(row)
+    return rows
+
+
+def header(runs: list[dict[str, Any]], flights: int, git: str, code_version: str) -> dict:
+    """RUN.md's header figures for the grid at ``code_version``: the wall time summed over
+    the runs that flew flights of it, the flights stored for it, the most cores any of
+    those runs had."""
+    mine = [r for r in runs if r.get("code_version") == code_version and r.get("flown", 0) > 0]
+    wall_s = sum(float(r.get("wall_s", 0.0)) for r in mine)
+    cores = max((int(r.get("cores") or 0) for r in mine), default=os.cpu_count() or 0)
+    return {"wall_min": round(wall_s / 60.0, 1), "flights": flights, "cores": cores,
+            "git": git, "code_version": code_version}  # fmt: skip
+
+
+def write_header(run_md: str | Path, fields: dict[str, Any]) -> Path:
+    """Write ``fields`` as RUN.md's first lines (``key: value``), replacing an earlier
+    header and keeping the rest of the file."""
+    p = Path(run_md)
+    body = p.read_text().splitlines() if p.exists() else []
+    while body and body[0].partition(":")[0] in HEADER_KEYS:
+        body.pop(0)
+    while body and not body[0].strip():
+        body.pop(0)
+    lines = [f"{k}: {fields[k]}" for k in HEADER_KEYS]
+    p.write_text("\n".join(lines + [""] + body) + "\n")
+    return p
+
+
+def read_header(run_md: str | Path) -> dict[str, str]:
+    """RUN.md's header as strings (keys missing when the file has none)."""
+    out = {}
+    for line in Path(run_md).read_text().splitlines():
+        key, sep, value = line.partition(":")
+        if not sep or key not in HEADER_KEYS:
+            break
+        out[key] = value.strip()
+    return out
