@@ -23,6 +23,7 @@ Compute: per model a log-normal distribution given by its median and 90th percen
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -65,8 +66,10 @@ class BandwidthTrace:
     mbit_s: np.ndarray
     source: str = "memory"
 
-    @property
+    @functools.cached_property
     def duration_s(self) -> float:
+        # Cached: the link model reads it on every transfer chunk, and a median per read
+        # was a few % of a linked flight's time.
         if len(self.times_s) > 1:
             step = float(np.median(np.diff(self.times_s)))
             return float(self.times_s[-1] - self.times_s[0]) + max(step, 1e-3)

@@ -139,10 +139,20 @@ class ForwardCamera:
         self._palette_src: np.ndarray | None = None
         self._palette_words = np.zeros(0, dtype=np.uint32)
 
+    def reserve_seq(self) -> int:
+        """The next frame number, taken now for a frame rendered later (``render(seq=)``)."""
+        self._seq += 1
+        return self._seq - 1
+
     def render(
-        self, position_world: tuple[float, float, float], yaw_world_rad: float, t_s: float
+        self,
+        position_world: tuple[float, float, float],
+        yaw_world_rad: float,
+        t_s: float,
+        seq: int | None = None,
     ) -> Frame:
-        """Render from the drone's centre ``position_world`` (m) and yaw (rad, world)."""
+        """Render from the drone's centre ``position_world`` (m) and yaw (rad, world);
+        ``seq``: a number from :meth:`reserve_seq` (default: the next one)."""
         c = self.config
         eye, fwd = camera_eye(position_world, yaw_world_rad, c.forward_offset_m)
         target = (eye[0] + fwd[0], eye[1] + fwd[1], eye[2])
@@ -159,9 +169,7 @@ class ForwardCamera:
         rgb, depth_m = self._buffers(rgba, zbuf)
         if self.ground is not None:
             self._composite_ground(rgb, depth_m, eye, yaw_world_rad)
-        frame = Frame(self._seq, float(t_s), rgb, depth_m)
-        self._seq += 1
-        return frame
+        return Frame(self.reserve_seq() if seq is None else seq, float(t_s), rgb, depth_m)
 
     def _buffers(self, rgba: np.ndarray, zbuf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TinyRenderer's RGBA and z-buffer -> (H, W, 3) uint8 RGB and float32 metric depth

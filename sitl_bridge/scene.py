@@ -13,9 +13,11 @@ have no collision: the vehicle model clamps at z = 0.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -232,11 +234,18 @@ class Scene:
         self._triggers: dict[int, float] = {}
 
     # -- streaming -------------------------------------------------------------------
+    def _wanted(self, s_m: float) -> set[int]:
+        inside = (self._hi >= s_m - self.window_behind_m) & (self._lo <= s_m + self.window_ahead_m)
+        return set(np.flatnonzero(inside).tolist())
+
+    def would_change(self, s_m: float) -> bool:
+        """Whether :meth:`update` at ``s_m`` would create or remove any item."""
+        return self._wanted(s_m) != self._active.keys()
+
     def update(self, s_m: float) -> tuple[int, int]:
         """Make the client hold the items within [s - behind, s + ahead] of road (m).
         Returns (items created, items removed)."""
-        inside = (self._hi >= s_m - self.window_behind_m) & (self._lo <= s_m + self.window_ahead_m)
-        wanted = set(np.flatnonzero(inside).tolist())
+        wanted = self._wanted(s_m)
         leaving = [k for k in self._active if k not in wanted]
         for k in leaving:
             for body in self._active.pop(k):
@@ -266,6 +275,21 @@ class Scene:
                 p.resetBasePositionAndOrientation(
                     bodies[0], pos, quat, physicsClientId=self.client_id
                 )
+
+    @contextlib.contextmanager
+    def at_time(self, t_s: float, triggers: dict[int, float]) -> Iterator[None]:
+        """Inside: the moving obstacles posed as :meth:`set_time` (``t_s``, ``triggers``)
+        poses them; after: back at the scene's time. Poses are pure functions of time and
+        triggers, so the way back sets the very same values."""
+        if not self._moving or (t_s == self._t_s and triggers == self._triggers):
+            yield
+            return
+        saved = self._t_s, self._triggers
+        self.set_time(t_s, triggers)
+        try:
+            yield
+        finally:
+            self.set_time(*saved)
 
     def obstacle_pose(self, i: int) -> tuple[float, float, float, float]:
         """(x, y, z, yaw) of obstacle ``i`` at the scene's time (see ``set_time``)."""

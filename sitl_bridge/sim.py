@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import weakref
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -44,7 +46,9 @@ class SimConfig:
     drone collision box full extents (m); ``mesh_ground`` renders the ground as meshes
     instead of compositing it analytically (same picture, about twice the frame cost);
     ``bump_on_collision``: a contact stops the vehicle against what it touched and it
-    flies on (a bump), instead of freezing it there with its motors off (a crash)."""
+    flies on (a bump), instead of freezing it there with its motors off (a crash);
+    ``render_on_demand``: captures render when first read (single-threaded use: the read
+    poses the scene's moving obstacles back to the capture's time for the render)."""
 
     physics_hz: float = 100.0
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -56,6 +60,8 @@ class SimConfig:
     # True draws the flat ground with TinyRenderer too (slower; for cross-checks).
     mesh_ground: bool = False
     bump_on_collision: bool = False
+    # True: a step's capture is a DeferredFrame, rendered when first read (see SimCore).
+    render_on_demand: bool = False
 
     def __post_init__(self) -> None:
         if self.physics_hz <= 0.0:
@@ -90,9 +96,61 @@ class GroundTruth:
 
 
 @dataclass(frozen=True)
+class _Capture:
+    """What a deferred frame is rendered from: the drone's pose and the time of the step
+    that captured it, its frame number, the partitions set off by then, the stream epoch
+    (the set of bodies in the client) it belongs to, and the airframe body's pose (its
+    collision box has a visual: TinyRenderer draws it wherever it is not behind the eye)."""
+
+    position_world: tuple[float, float, float]
+    yaw_world_rad: float
+    t_s: float
+    seq: int
+    triggers: dict[int, float]
+    epoch: int
+    body_pose: tuple[list[float], tuple[float, float, float, float]]
+
+
+class DeferredFrame:
+    """A capture of a :class:`SimCore` with ``render_on_demand``: ``seq`` and
+    ``t_capture_s`` now, ``rgb`` and ``depth_m`` (as :class:`Frame`'s) rendered on the
+    first read, from the capture's pose in the scene as it was then: the same pixels as
+    rendering at the capture, paid only for frames somebody reads."""
+
+    __slots__ = ("seq", "t_capture_s", "_core", "_capture", "_frame", "__weakref__")
+
+    def __init__(self, core: SimCore, capture: _Capture) -> None:
+        self.seq, self.t_capture_s = capture.seq, capture.t_s
+        self._core: SimCore | None = core
+        self._capture = capture
+        self._frame: Frame | None = None
+
+    @property
+    def rendered(self) -> bool:
+        return self._frame is not None
+
+    def frame(self) -> Frame:
+        """The rendered frame (rendered now if it was not yet)."""
+        if self._frame is None:
+            assert self._core is not None
+            self._frame = self._core._render_capture(self._capture)
+            self._core._unrendered.discard(self)
+            self._core = None
+        return self._frame
+
+    @property
+    def rgb(self) -> np.ndarray:
+        return self.frame().rgb
+
+    @property
+    def depth_m(self) -> np.ndarray:
+        return self.frame().depth_m
+
+
+@dataclass(frozen=True)
 class StepResult:
     truth: GroundTruth
-    frame: Frame | None  # set only on steps where the camera fired
+    frame: Frame | DeferredFrame | None  # set only on steps where the camera fired
 
 
 def _tilt_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
@@ -171,9 +229,14 @@ class SimCore:
         ]
         self.triggers: dict[int, float] = {}  # partition index -> sim time it was set off
         self._active_ob = np.zeros(0, dtype=np.intp)
+        self._near: tuple[np.ndarray, ...] | None = None
         self.hit_obstacle: int | None = None  # first obstacle the airframe touched
         self._stream_t = -math.inf
         self._stream_s = -math.inf
+        # render_on_demand: deferred frames not rendered yet (while anyone holds them), and
+        # a counter of stream updates that changed the bodies (a frame renders in its own).
+        self._unrendered: weakref.WeakSet[DeferredFrame] = weakref.WeakSet()
+        self._stream_epoch = 0
         self._update_stream(self._s0)
         self._place_body()
         self.last_truth = self._truth(collision=False)
@@ -242,16 +305,53 @@ class SimCore:
         next_capture_s = (self._frames_taken + 1) / self.config.camera.rate_hz
         if self.t_s + 1e-9 >= next_capture_s:
             self._frames_taken = math.floor((self.t_s + 1e-9) * self.config.camera.rate_hz)
-            frame = self.render()
+            frame = self._defer() if self.config.render_on_demand else self.render()
         return StepResult(truth, frame)
 
     def render(self) -> Frame:
         """Render the forward camera now, at the current simulated time."""
+        pos, yaw = self._eye()
+        return self.camera.render(pos, yaw, self.t_s)
+
+    def _eye(self) -> tuple[tuple[float, float, float], float]:
         st = self.vehicle.state
         pos = ned_to_world(st.position_ned)
-        return self.camera.render(
-            (float(pos[0]), float(pos[1]), float(pos[2])), yaw_ned_to_world(st.yaw_rad), self.t_s
-        )
+        return (float(pos[0]), float(pos[1]), float(pos[2])), yaw_ned_to_world(st.yaw_rad)
+
+    def _defer(self) -> DeferredFrame:
+        """Capture now, render on the first read: a frame that is never read (superseded
+        by the next one before any decision, QoN or VLM check looks) costs nothing."""
+        pos, yaw = self._eye()
+        triggers = dict(self.triggers) if self._partitions else self.triggers
+        capture = _Capture(pos, yaw, self.t_s, self.camera.reserve_seq(), triggers,
+                           self._stream_epoch, self._body_pose)  # fmt: skip
+        frame = DeferredFrame(self, capture)
+        self._unrendered.add(frame)
+        return frame
+
+    def _render_capture(self, capture: _Capture) -> Frame:
+        if self.client_id < 0:
+            raise RuntimeError("frame read after its SimCore was closed")
+        if capture.epoch != self._stream_epoch:  # _update_stream renders them first
+            raise RuntimeError("deferred frame read after the scene's bodies changed")
+        with self.scene.at_time(capture.t_s, capture.triggers), self._body_at(capture.body_pose):
+            return self.camera.render(capture.position_world, capture.yaw_world_rad,
+                                      capture.t_s, seq=capture.seq)  # fmt: skip
+
+    @contextlib.contextmanager
+    def _body_at(self, pose: tuple[list[float], tuple[float, ...]]) -> Iterator[None]:
+        """Inside: the airframe body where ``pose`` puts it; after: back where it is (the
+        same values: the same transform, and no physics step sees the detour)."""
+        now = self._body_pose
+        if pose == now:
+            yield
+            return
+        p.resetBasePositionAndOrientation(self.drone_body, *pose, physicsClientId=self.client_id)
+        try:
+            yield
+        finally:
+            p.resetBasePositionAndOrientation(self.drone_body, *now,
+                                              physicsClientId=self.client_id)  # fmt: skip
 
     def end_episode(self, reason: str) -> None:
         """End the episode from outside (e.g. "time_limit", "stopped"); first reason sticks."""
@@ -275,6 +375,7 @@ class SimCore:
         p.resetBasePositionAndOrientation(
             self.drone_body, pos, quat, physicsClientId=self.client_id
         )
+        self._body_pose = (pos, quat)
 
     def _move_obstacles(self) -> None:
         """Set off partitions the drone has come near, then pose every moving obstacle
@@ -305,21 +406,32 @@ class SimCore:
             self.hit_obstacle = index
         return True, self.world.obstacles[index].kind
 
+    def _near_arrays(self) -> tuple[np.ndarray, ...]:
+        """The streamed obstacles' poses, yaw cosines and sines, half extents and heights,
+        gathered once per stream update (static poses; moving rows are refreshed per step)
+        and the rows that move: per step only those are recomputed."""
+        if self._near is None:
+            idx = self._active_ob
+            pose = self._ob_pose[idx]
+            self._near = (pose, np.cos(pose[:, 3]), np.sin(pose[:, 3]), self._ob_half[idx],
+                          self._ob_height[idx], np.flatnonzero(self._ob_moving[idx]))  # fmt: skip
+        return self._near
+
     def _nearest(self, x: float, y: float, z: float) -> tuple[float, int]:
         """(3-D distance in m, index) of the streamed obstacle nearest world (x, y, z)."""
         idx = self._active_ob
         if len(idx) == 0:
             return math.inf, -1
-        pose = self._ob_pose[idx]
-        for j in np.flatnonzero(self._ob_moving[idx]).tolist():
-            pose[j] = self.scene.obstacle_pose(int(idx[j]))
+        pose, c, s, half, height, moving = self._near_arrays()
+        if len(moving):
+            for j in moving.tolist():
+                pose[j] = self.scene.obstacle_pose(int(idx[j]))
+            c[moving], s[moving] = np.cos(pose[moving, 3]), np.sin(pose[moving, 3])
         rx, ry = x - pose[:, 0], y - pose[:, 1]
-        c, s = np.cos(pose[:, 3]), np.sin(pose[:, 3])
-        half = self._ob_half[idx]
         dx = np.maximum(np.abs(rx * c + ry * s) - half[:, 0], 0.0)
         dy = np.maximum(np.abs(-rx * s + ry * c) - half[:, 1], 0.0)
         z0 = pose[:, 2]
-        dz = np.maximum(np.maximum(z0 - z, z - (z0 + self._ob_height[idx])), 0.0)
+        dz = np.maximum(np.maximum(z0 - z, z - (z0 + height)), 0.0)
         d = np.sqrt(dx * dx + dy * dy + dz * dz)
         k = int(np.argmin(d))
         return float(d[k]), int(idx[k])
@@ -359,8 +471,14 @@ class SimCore:
         return None
 
     def _update_stream(self, s_m: float) -> None:
-        self.scene.update(s_m)
+        if self._unrendered and self.scene.would_change(s_m):
+            # Bodies are about to come or go: frames still held render in their scene now.
+            for frame in list(self._unrendered):
+                frame.frame()
+        if any(self.scene.update(s_m)):
+            self._stream_epoch += 1
         self._active_ob = np.array(self.scene.active_obstacles(), dtype=np.intp)
+        self._near = None
         self._stream_t, self._stream_s = self.t_s, s_m
 
     # -- lifetime --------------------------------------------------------------------

@@ -30,14 +30,17 @@ import math
 import statistics
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 
+from codrone.sim.flight import SimFlight
+from navcore.latency import BandwidthTrace
 from navcore.navnet import NavNet, preprocess
 from sitl_bridge.camera import SKY_RGB, ForwardCamera, zbuffer_to_metres
+from sitl_bridge.sim import SimCore
 
 # -- the code before the speed-ups -----------------------------------------------------
 
@@ -92,10 +95,45 @@ def reference_buffers(
     return rgb, np.minimum(depth, c.far_m).astype(np.float32)
 
 
-_PATCHES: tuple[tuple[type, str, Callable[..., Any]], ...] = (
+def reference_nearest(self: SimCore, x: float, y: float, z: float) -> tuple[float, int]:
+    """SimCore._nearest before: every streamed obstacle's pose gathered and its yaw's
+    cosine and sine computed on every physics step."""
+    idx = self._active_ob
+    if len(idx) == 0:
+        return math.inf, -1
+    pose = self._ob_pose[idx]
+    for j in np.flatnonzero(self._ob_moving[idx]).tolist():
+        pose[j] = self.scene.obstacle_pose(int(idx[j]))
+    rx, ry = x - pose[:, 0], y - pose[:, 1]
+    c, s = np.cos(pose[:, 3]), np.sin(pose[:, 3])
+    half = self._ob_half[idx]
+    dx = np.maximum(np.abs(rx * c + ry * s) - half[:, 0], 0.0)
+    dy = np.maximum(np.abs(-rx * s + ry * c) - half[:, 1], 0.0)
+    z0 = pose[:, 2]
+    dz = np.maximum(np.maximum(z0 - z, z - (z0 + self._ob_height[idx])), 0.0)
+    d = np.sqrt(dx * dx + dy * dy + dz * dz)
+    k = int(np.argmin(d))
+    return float(d[k]), int(idx[k])
+
+
+def _reference_trace_duration(self: BandwidthTrace) -> float:
+    if len(self.times_s) > 1:
+        step = float(np.median(np.diff(self.times_s)))
+        return float(self.times_s[-1] - self.times_s[0]) + max(step, 1e-3)
+    return 1.0
+
+
+# BandwidthTrace.duration_s before: a median of the sample steps on every read.
+reference_trace_duration = property(_reference_trace_duration)
+
+_PATCHES: tuple[tuple[type, str, Any], ...] = (
     (NavNet, "forward", reference_navnet_forward),
     (ForwardCamera, "_buffers", reference_buffers),
     (ForwardCamera, "_composite_ground", reference_composite_ground),
+    (SimCore, "_nearest", reference_nearest),
+    (BandwidthTrace, "duration_s", reference_trace_duration),
+    # Every capture rendered at once, read or not.
+    (SimFlight, "render_on_demand", False),
 )
 
 
@@ -337,6 +375,87 @@ def bench_runtimes(
             "end_reason": {k: v["end_reason"] for k, v in last.items()}}  # fmt: skip
 
 
+# Grid flights for the before / after comparison: tuning worlds (seeds 100-110 only the
+# scheduler's training draws from), never the held-out evaluation seeds; fixed before any
+# flight was timed.
+GRID_METHODS = ("navnet", "codrone", "codrone-paper", "offload", "oracle-steer")
+GRID_WORLDS = ("mixed", "medium")
+GRID_CASES = ((101, 1.5), (106, 2.5))  # (world seed, speed m/s)
+_WALL_FIELDS = ("policy_compute_ms", "wall_s")
+
+
+def bench_grid_flights(
+    seconds: float = 60.0,
+    methods: tuple[str, ...] = GRID_METHODS,
+    worlds: tuple[str, ...] = GRID_WORLDS,
+    cases: tuple[tuple[int, float], ...] = GRID_CASES,
+    config_path: str | None = None,
+) -> dict[str, Any]:
+    """Each method's grid spec (``config/paper-eval.toml``, bw2 for linked methods) on each
+    world and case, cut to ``seconds``, flown before and after back to back through
+    :func:`codrone.paper_eval.flight.fly_spec`: CPU s per simulated s of each side (summed
+    over the flights), and whether every record is the same field for field."""
+    from codrone.paper_eval import capabilities
+    from codrone.paper_eval.config import load_config
+    from codrone.paper_eval.flight import fly_spec
+    from codrone.paper_eval.grid import expand
+
+    cfg = load_config(config_path)
+    specs, _ = expand(cfg, cfg.grid, capabilities.detect())
+    flights, cpu = [], {"before": 0.0, "after": 0.0}
+    sim_s = 0.0
+    for method in methods:
+        for world in worlds:
+            for seed, speed in cases:
+                spec = next(x for x in specs if x.method == method and x.world == world
+                            and x.speed_m_s == speed and x.trace in (None, "bw2"))  # fmt: skip
+                spec_dict = replace(spec, seed=seed, time_limit_s=seconds).to_dict()
+                with reference_parts():
+                    cb, _, rb = _timed(lambda d=spec_dict: fly_spec(d))
+                ca, _, ra = _timed(lambda d=spec_dict: fly_spec(d))
+                rb, ra = ({k: v for k, v in r.items() if k not in _WALL_FIELDS} for r in (rb, ra))
+                cpu["before"] += cb
+                cpu["after"] += ca
+                sim_s += ra["duration_s"]
+                flights.append({"method": method, "world": world, "seed": seed,
+                                "speed_m_s": speed, "identical": _same(rb, ra),
+                                "distance_m": ra["distance_m"], "end_reason": ra["end_reason"],
+                                "decisions": ra["decisions"], "cpu_before_s": cb,
+                                "cpu_after_s": ca})  # fmt: skip
+    return {"flights": flights, "sim_s": sim_s, "cpu_before": cpu["before"] / sim_s,
+            "cpu_after": cpu["after"] / sim_s, "speedup": cpu["before"] / cpu["after"],
+            "identical": all(f["identical"] for f in flights), "seconds": seconds}  # fmt: skip
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal field for field (NaN equal to NaN: an empty flight's QoN)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b or (a != a and b != b))
+
+
+def format_grid_flights(r: dict[str, Any], workers: int, config_path: str | None = None) -> str:
+    lines = []
+    for f in r["flights"]:
+        lines.append(f"{f['method']:14s} {f['world']:6s} seed {f['seed']} {f['speed_m_s']} m/s: "
+                     f"{f['distance_m']:7.2f} m, {f['end_reason']:10s} {f['decisions']:4d} "
+                     f"decisions; CPU {f['cpu_before_s']:5.1f} -> {f['cpu_after_s']:5.1f} s; "
+                     f"{'identical' if f['identical'] else 'DIFFERENT'}")  # fmt: skip
+    g = grid_size(config_path)
+    minutes = {k: g["sim_s"] * r[f"cpu_{k}"] / workers / 60.0 for k in ("before", "after")}
+    lines += [
+        f"{len(r['flights'])} grid flights of <= {r['seconds']:.0f} s, before and after back to "
+        f"back: CPU {r['cpu_before']:.3f} -> {r['cpu_after']:.3f} s per sim s, "
+        f"{r['speedup']:.2f}x; records {'all identical' if r['identical'] else 'NOT identical'}",
+        f"paper grid at this CPU per sim s ({g['flights']} flights at their {g['time_limit_s']:.0f}"
+        f" s limit: an upper bound) on {workers} workers: {minutes['before']:.0f} min before, "
+        f"{minutes['after']:.0f} min after",
+    ]
+    return "\n".join(lines)
+
+
 def grid_size(config_path: str | None = None) -> dict[str, Any]:
     """Flights and simulated seconds (at the time limits: an upper bound) of the full
     grid in the paper config, every method counted as if available, + the case study."""
@@ -381,6 +500,8 @@ def bench_flight(
 
 
 def format_bench_flight(r: dict[str, Any]) -> str:
+    if "grid_flights" in r:
+        return format_grid_flights(r["grid_flights"], r["workers"])
     rows = [("part", "CPU before", "CPU after", "speedup", "wall before", "wall after",
              "speedup", "same output")]  # fmt: skip
 
@@ -434,11 +555,17 @@ def add_bench_flight_arguments(ap: Any) -> None:
     ap.add_argument("--workers", type=int, default=2, help="cores for the grid estimate")
     ap.add_argument("--policy", default="navnet", help="simulator policy for the flights")
     ap.add_argument("--json", default=None, help="write the figures here")
+    ap.add_argument("--grid-flights", action="store_true",
+                    help="only the grid flights before / after (tuning seeds), and the grid "
+                         "estimate from them")  # fmt: skip
 
 
 def run_args(args: Any) -> dict[str, Any]:
-    result = bench_flight(args.seed, args.difficulty, args.speed, args.seconds, args.rounds,
-                          args.workers, args.policy)  # fmt: skip
+    if getattr(args, "grid_flights", False):
+        result = {"grid_flights": bench_grid_flights(args.seconds), "workers": args.workers}
+    else:
+        result = bench_flight(args.seed, args.difficulty, args.speed, args.seconds,
+                              args.rounds, args.workers, args.policy)  # fmt: skip
     if args.json:
         import json
         from pathlib import Path

@@ -42,7 +42,7 @@ from navcore.steer import CaaState, check_mode
 from navcore.steer import adjust as caa_adjust
 from sitl_bridge.camera import Frame
 from sitl_bridge.frames import yaw_ned_to_world
-from sitl_bridge.sim import END_STOPPED, END_TIME_LIMIT, SimConfig, SimCore
+from sitl_bridge.sim import END_STOPPED, END_TIME_LIMIT, DeferredFrame, SimConfig, SimCore
 from sitl_bridge.world import WorldSpec
 
 if TYPE_CHECKING:
@@ -127,7 +127,7 @@ class DecisionInfo:
     vlm_trigger: str | None = None  # on a "vlm-session" row: the trigger that started it
 
 
-def to_camera_frame(frame: Frame) -> CameraFrame:
+def to_camera_frame(frame: Frame | DeferredFrame) -> CameraFrame:
     """A sim capture as the companion sees it (capture time on the sim clock)."""
     return CameraFrame(frame.seq, frame.t_capture_s, frame.rgb, frame.depth_m)
 
@@ -175,6 +175,8 @@ class SimFlight:
     resumes from rest ("stopped" is not declared during a session).
     """
 
+    render_on_demand = True  # every flight's SimConfig.render_on_demand (bench "before": off)
+
     def __init__(
         self,
         world: WorldSpec,
@@ -201,7 +203,11 @@ class SimFlight:
         self.caa_params, self.observe = caa_params, observe
         self.rng = np.random.default_rng(seed)
         self.link_offset_s = link_offset_s
-        self.sim = SimCore(world, sim_config or SimConfig())
+        # Frames render when first read: takeoff frames, frames superseded while a command
+        # is in flight and frames of a VLM session's hover are never read (the same pixels
+        # for those that are: sitl_bridge.sim.DeferredFrame).
+        self.sim = SimCore(world, replace(sim_config or SimConfig(),
+                                          render_on_demand=self.render_on_demand))  # fmt: skip
         take_off(self.sim, altitude_m)
         self.t0 = self.sim.t_s
         self.state = caa.ControlState()
@@ -212,7 +218,7 @@ class SimFlight:
         self.qon = QonMeter()
         self.progress: deque[tuple[float, float]] = deque([(0.0, 0.0)])
         self.truth = self.sim.last_truth
-        self.frame: Frame | None = None  # the newest render
+        self.frame: Frame | DeferredFrame | None = None  # the newest capture
         self.max_lat, self.decisions, self.off_road_steps = 0.0, 0, 0
         self.e2e: list[float] = []
         self.actions: dict[str, int] = {}

@@ -51,7 +51,7 @@ from navcore.motion_stop import UNSEEN_NOTE, MotionCheck, check_motion, grid_pos
 from navcore.pose import Pose, off_target, primitive_timeout_s
 from navcore.steer import Grid, remember
 from sitl_bridge.camera import Frame
-from sitl_bridge.sim import SimCore
+from sitl_bridge.sim import DeferredFrame, SimCore
 from sitl_bridge.world import WorldSpec
 
 VLM_MODES = ("off", "none", "standin")
@@ -92,7 +92,7 @@ class SessionDepth:
         self._seq: int | None = None
         self._occ: np.ndarray | None = None
 
-    def occupancy(self, frame: Frame) -> np.ndarray:
+    def occupancy(self, frame: Frame | DeferredFrame) -> np.ndarray:
         if frame.seq != self._seq:
             truth = [frame.depth_m] if self.backend.needs_truth else None
             depth_map = self.backend.estimate([frame.rgb], truth)[0]
@@ -128,7 +128,7 @@ class SimExecutor:
         sim: SimCore,
         t0: float,
         advance: Callable[[], None],
-        frame: Callable[[], Frame | None],
+        frame: Callable[[], Frame | DeferredFrame | None],
         params: SimVlmParams,
         depth: SessionDepth | None = None,
         caa_mode: str = "paper",
