@@ -21,6 +21,14 @@ Then the estimate for the paper grid (``config/paper-eval.toml``): flights × ti
 the workers. Run::
 
     nice -n 10 codrone bench flight --seconds 30 --rounds 3
+
+``--grid-flights`` times grid flights instead (:func:`bench_grid_flights`): each of five
+methods' grid specs on both worlds, on tuning seeds, before and after back to back through
+the grid's own ``fly_spec`` (the "before" side also renders every capture, gathers the
+obstacle arrays per step and recomputes the trace's duration per read); the records must
+be equal, field for field::
+
+    nice -n 10 codrone bench flight --grid-flights --seconds 60
 """
 
 from __future__ import annotations
