@@ -36,7 +36,7 @@ from companion.flight_authority import AuthorityDriver
 from companion.link_shaper import open_link_shaper
 from companion.log_limit import RepeatLimiter, limit_repeats
 from companion.offload import EdgeClient, OffloadRule, SchedulerRule
-from companion.policy import NAVNET_COLOURS, POLICIES, Policy
+from companion.policy import NAVNET_COLOURS, POLICIES, NoveltyScoring, Policy
 from companion.setpoints import SetpointStreamer
 from companion.settings import CompanionSettings
 from companion.vehicle_link import VehicleLink, VehicleLinkError
@@ -137,6 +137,13 @@ class CompanionApp:
                 f"decision_log {settings.decision_log}: cannot be opened for writing ({exc})"
             ) from exc
         offload = (self._make_rule(settings), self.edge) if self.edge else None
+        if offload is not None and getattr(offload[0], "extended", False):
+            if hasattr(self.policy, "predict_map"):
+                # The extended state's novelty comes from the onboard NavNet pass.
+                self.policy = NoveltyScoring(self.policy)
+            else:
+                log.warning("policy %s has no feature map: the scheduler's novelty input "
+                            "reads 0", self.policy.name)  # fmt: skip
         self.loop = DecisionLoop(
             self.camera, self.policy, self.streamer, control, settings.decision_hz,
             settings.frame_max_age_s, self.decision_log, self.notifier,

@@ -33,9 +33,9 @@ import numpy as np
 
 from companion.camera import CameraSource
 from companion.decision_log import DecisionLog, DecisionRecord
-from companion.offload import EdgeClient, OffloadError, Rule
+from companion.offload import EdgeClient, FlownDecision, OffloadError, Rule
 from companion.setpoints import SetpointStreamer
-from navcore.caa import CaaParams, ControlParams, ControlState, velocity_command
+from navcore.caa import CaaParams, ControlParams, ControlState, velocity_command, window_risk
 from navcore.decision import NavDecision, Policy
 from navcore.motion_stop import grid_pose
 from navcore.pose import Pose, is_finite
@@ -122,6 +122,8 @@ class DecisionLoop:
     def start_navigation(self) -> None:
         self._state = ControlState()  # the filter starts from rest, like the drone
         self._caa = CaaState()
+        if self.offload is not None:  # a shaped link's trace starts with the flight
+            self.offload[1].restart_link_clock()
         self.navigating = True
 
     def resume_after_session(self) -> None:
@@ -192,6 +194,8 @@ class DecisionLoop:
         self._flown_at, self._last_p = time.time(), decision.p
         if self.on_flown is not None:
             self.on_flown(decision)
+        if self.offload is not None:
+            self._observe_flown(decision, command.forward_m_s)
         self.stats.decisions += 1
         self.stats.edge_decisions += source == "edge"
         extra = {"source": source, "offload_reason": reason, "window_risk": step.risk,
@@ -202,6 +206,15 @@ class DecisionLoop:
         # also at shutdown, so every decision reaches the log before the log is closed.
         self._unlogged.add(sent)
         sent.add_done_callback(lambda fut: self._log_decision(frame, decision, command, fut, extra))
+
+    def _observe_flown(self, decision: NavDecision, speed_m_s: float) -> None:
+        """The rule's extended state: the speed command, the depth reply's window risk and
+        the onboard pass's novelty score (a policy that computes one: NoveltyScoring)."""
+        occ = decision.occupancy
+        risk = None if occ is None else window_risk(decision.s, occ, self.caa_params)
+        novelty = getattr(self.policy, "last_novelty", None)
+        self.offload[0].observe(FlownDecision(speed_m_s, self.monotonic(), risk,  # type: ignore[index]
+                                              novelty))  # fmt: skip
 
     def _remember_grid(self, occupancy: np.ndarray, t_capture_s: float) -> None:
         # The pose when the reply came, not at capture: frames carry no pose, and the
@@ -250,7 +263,7 @@ class DecisionLoop:
             return None, None, None
         rule, client = self.offload
         bandwidth = client.bandwidth_reading()
-        action = rule.choose(self._state.theta_rad, self._last_p, bandwidth)
+        action = rule.choose(self._state.theta_rad, self._last_p, bandwidth, self.monotonic())
         if action.where != "edge":
             return None, action.label, bandwidth
         task = asyncio.create_task(client.navigate(frame, action, self.deadline_s, self._state))

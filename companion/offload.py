@@ -35,7 +35,7 @@ from navcore.caa import ControlState
 from navcore.frame import CameraFrame
 from navcore.jpeg import encode_jpeg
 from navcore.latency import reply_bytes
-from navcore.scheduler import Action, Scheduler, StateTracker, canonical
+from navcore.scheduler import Action, Scheduler, StateTracker, canonical, reads_extended
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +49,23 @@ class Rule(Protocol):
     name: str
 
     def choose(
-        self, theta_rad: float | None, p: float | None, bandwidth_mbit_s: float | None
-    ) -> OffloadAction: ...
+        self, theta_rad: float | None, p: float | None, bandwidth_mbit_s: float | None,
+        t_s: float | None = None,
+    ) -> OffloadAction: ...  # fmt: skip
+
+    def observe(self, flown: FlownDecision) -> None: ...
+
+
+@dataclass(frozen=True)
+class FlownDecision:
+    """What the extended scheduler state reads of a flown decision: its speed command
+    (m/s), the window risk of its occupancy grid when depth assisted it, its frame's
+    novelty score when one was computed, and when it was flown (the loop's clock, s)."""
+
+    speed_m_s: float
+    t_s: float
+    window_risk: float | None = None
+    novelty: float | None = None
 
 
 class OffloadRule:
@@ -66,29 +81,47 @@ class OffloadRule:
         self.tracker = StateTracker()
 
     def choose(
-        self, theta_rad: float | None, p: float | None, bandwidth_mbit_s: float | None
-    ) -> OffloadAction:
+        self, theta_rad: float | None, p: float | None, bandwidth_mbit_s: float | None,
+        t_s: float | None = None,
+    ) -> OffloadAction:  # fmt: skip
         """The action for this decision from the scheduler's state (unused here)."""
         return self.action
+
+    def observe(self, flown: FlownDecision) -> None:
+        """Nothing to remember: the rule is fixed."""
 
 
 class SchedulerRule:
     """A scheduler of :mod:`navcore.scheduler` on the state it keeps: each call gives the
-    last flown decision's θ (rad) and p, and the bandwidth reading (Mbit/s)."""
+    last flown decision's θ (rad) and p, and the bandwidth reading (Mbit/s); ``observe``
+    gives the rest of the extended state (speed command, depth reply's risk and time,
+    novelty), as the simulated-time flight feeds it."""
 
     def __init__(self, scheduler: Scheduler, seed: int = 0) -> None:
         self.scheduler, self.name = scheduler, scheduler.name
+        self.extended = reads_extended(scheduler)
         self.tracker = StateTracker()
         self._rng = np.random.default_rng(seed)
 
     def choose(
-        self, theta_rad: float | None, p: float | None, bandwidth_mbit_s: float | None
-    ) -> OffloadAction:
+        self, theta_rad: float | None, p: float | None, bandwidth_mbit_s: float | None,
+        t_s: float | None = None,
+    ) -> OffloadAction:  # fmt: skip
+        """``t_s``: now, on :meth:`observe`'s clock (the depth reply's age)."""
         if theta_rad is not None and p is not None:
             self.tracker.update(theta_rad, p)
         self.tracker.observe_bandwidth(bandwidth_mbit_s)
-        action = self.scheduler.choose(self.tracker.features(), self._rng)
+        action = self.scheduler.choose(self.tracker.features(t_s), self._rng)
         return canonical(action, onboard_depth=False)  # no depth model on the drone
+
+    def observe(self, flown: FlownDecision) -> None:
+        t = self.tracker
+        if math.isfinite(flown.speed_m_s):
+            t.speed_m_s = max(float(flown.speed_m_s), 0.0)
+        if flown.novelty is not None:
+            t.observe_novelty(flown.novelty)
+        if flown.window_risk is not None:
+            t.observe_depth(flown.window_risk, flown.t_s)
 
 
 class OffloadError(Exception):
@@ -196,6 +229,11 @@ class EdgeClient:
         self.estimator = estimator or BandwidthEstimator()
         self.stats = OffloadStats()
         self._session: aiohttp.ClientSession | None = None
+        self._t0 = time.monotonic()
+
+    def restart_link_clock(self) -> None:
+        """The shaper's trace starts again from its time 0 (navigation starts: the
+        simulated-time flight reads its trace from the flight's start too)."""
         self._t0 = time.monotonic()
 
     async def start(self) -> None:

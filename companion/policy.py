@@ -10,11 +10,21 @@ evaluator, never here.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 from navcore.decision import NavDecision, Policy, PolicyError
+from navcore.frame import CameraFrame
 from navcore.sim_simple import SimDepthSimplePolicy
 
-__all__ = ["NAVNET_COLOURS", "POLICIES", "NavDecision", "Policy", "PolicyError", "make_policy"]
+__all__ = [
+    "NAVNET_COLOURS",
+    "POLICIES",
+    "NavDecision",
+    "NoveltyScoring",
+    "Policy",
+    "PolicyError",
+    "make_policy",
+]
 
 
 def _navnet_gray() -> Policy:
@@ -49,3 +59,24 @@ def make_policy(name: str, registry: dict[str, Callable[[], Policy]] | None = No
     except KeyError:
         raise PolicyError(f"unknown policy {name!r}; choose from {sorted(registry)}") from None
     return factory()
+
+
+class NoveltyScoring:
+    """NavNet that also scores each frame's novelty (:mod:`navcore.novelty`) from the same
+    pass: the extended scheduler state's novelty input, as the simulated-time pipeline
+    computes it. ``last_novelty`` is the score of the frame last decided (the decision loop
+    reads it after the call returns; one call runs at a time)."""
+
+    def __init__(self, nav: Any) -> None:
+        from navcore.novelty import NoveltyModel, default_stats
+
+        if not hasattr(nav, "predict_map"):
+            raise PolicyError(f"policy {nav.name!r} has no feature map to score novelty on")
+        self.nav, self.name = nav, nav.name
+        self.model = NoveltyModel(default_stats(nav.colour))
+        self.last_novelty: float | None = None
+
+    def decide(self, frame: CameraFrame) -> NavDecision:
+        s, p, fmap = self.nav.predict_map(frame.rgb)
+        self.last_novelty = self.model.score(fmap)
+        return NavDecision(s=s, p=p)

@@ -81,9 +81,9 @@ class CompanionSettings:
     edge_token: str = ""  # bearer token; CODRONE_EDGE_TOKEN keeps it out of files
     jpeg_quality: int = setting(95, ge=1, le=100)  # 95, 80 or 60 (the paper's compression choices)
     # scheduler: "" = the fixed offload rule above; else picks ⟨l, o, c⟩ per decision:
-    # "a2c" (extended state; the companion feeds it the paper's four inputs and neutral
-    # extras for now), "a2c-paper" (the paper's state), "onboard", "offload",
-    # "offload-nodepth", "threshold".
+    # "a2c" (extended state: the paper's four inputs, the onboard NavNet pass's novelty,
+    # the last depth reply's risk and age, the speed command), "a2c-paper" (the paper's
+    # state), "onboard", "offload", "offload-nodepth", "threshold".
     scheduler: str = ""
     edge_deadline_s: float = setting(0.0, ge=0.0, le=10.0)  # safety bound per request, s; 0: 0.25 s
     # Link shaping (emulation only): a Pensieve/HSDPA trace file, "synthetic[:SEED]", or

@@ -274,3 +274,49 @@ async def test_issue27_a_huge_integer_in_the_edges_reply_is_a_bad_reply(aiohttp_
         assert err.value.reason == "bad_reply"
     finally:
         await client.close()
+
+
+async def test_the_loop_gives_the_rule_the_extended_state_and_starts_the_trace_with_the_flight(
+    edge_url, tmp_path
+):
+    """After each flown decision the rule hears the speed command, the depth reply's window
+    risk and the policy's novelty score; the link's trace starts again at navigation."""
+
+    class DepthRule:
+        name = "always-depth"
+
+        def __init__(self):
+            self.flown = []
+            self.t = []
+
+        def choose(self, theta_rad, p, bandwidth_mbit_s, t_s=None):
+            self.t.append(t_s)
+            return DEPTH
+
+        def observe(self, flown):
+            self.flown.append(flown)
+
+    policy = ScriptedPolicy(s=0.0, p=0.1)
+    policy.last_novelty = 1.7  # what NoveltyScoring leaves for the loop
+    rule = DepthRule()
+    shaper = LinkShaper(BandwidthTrace(np.array([0.0]), np.array([50.0])), rtt_s=0.0)
+    client = await started(EdgeClient(edge_url, TOKEN, shaper=shaper))
+    client._t0 -= 100.0  # as if the client had started long before the flight
+    sink = RecordingSink()
+    streamer = SetpointStreamer(sink, 50.0, fly_while_fresh(0.3))
+    log = DecisionLog(tmp_path / "d.jsonl")
+    loop = DecisionLoop(Camera(), policy, streamer, ControlParams(v_max_m_s=2.0), 10.0, 0.5,
+                        log, ServiceNotifier(), offload=(rule, client))  # fmt: skip
+    loop.start_navigation()
+    assert time.monotonic() - client._t0 < 1.0  # the trace's time 0 is the flight's start
+    tasks = [asyncio.create_task(loop.run()), asyncio.create_task(streamer.run())]
+    await wait_for(lambda: len(rule.flown) >= 3, timeout_s=20.0, what="flown decisions")
+    for t in tasks:
+        t.cancel()
+    await asyncio.gather(*tasks, return_exceptions=True)
+    await client.close()
+    log.close()
+    assert all(f.novelty == 1.7 and f.window_risk is not None for f in rule.flown)
+    assert all(0.0 <= f.window_risk <= 1.0 and f.speed_m_s >= 0.0 for f in rule.flown)
+    assert [f.t_s for f in rule.flown] == sorted(f.t_s for f in rule.flown)
+    assert all(t is not None for t in rule.t)

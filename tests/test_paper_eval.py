@@ -74,6 +74,11 @@ def test_the_checked_in_config_holds_the_papers_grid():
         (lambda r: r["latency"].update(gpu="x"), "unknown key"),
         (lambda r: r["network"].update(rtt_ms=-1.0), "rtt_ms"),
         (lambda r: r["flight"].update(nav_runtime="tensorrt"), "nav_runtime"),
+        (lambda r: r["spot_check"].update(methods=["navnet", "nope"]), "nope"),
+        (lambda r: r["spot_check"].update(method="navnet"), "not both"),
+        (lambda r: r["spot_check"].update(worlds=[]), "worlds"),
+        (lambda r: r["spot_check"].update(trace=4), "trace"),
+        (lambda r: r["spot_check"].update(seed=4000), "unknown key"),
     ],
 )
 def test_a_bad_config_is_a_clear_error(edit, message):
@@ -338,10 +343,64 @@ def test_claims_compare_cells_and_say_not_measured_when_a_method_is_missing():
     assert out["vlm-bw-qon"].verdict == NOT_MEASURED
 
 
-def test_the_spot_check_compares_within_its_tolerance():
+def test_the_spot_check_names_methods_and_worlds_and_takes_the_older_single_keys():
+    import tomllib
+
+    sc = load_config().spot_check
+    assert sc.methods == ("navnet", "codrone") and sc.worlds == ("mixed", "medium")
+    assert sc.trace == "bw2" and sc.seeds == (4000, 4001)
+    raw = tomllib.loads(DEFAULT_CONFIG.read_text())
+    for key in ("methods", "worlds", "trace"):
+        raw["spot_check"].pop(key)
+    raw["spot_check"].update(method="navnet", world="medium")  # the committed grids' form
+    old = parse_config(raw).spot_check
+    assert old.methods == ("navnet",) and old.worlds == ("medium",) and old.trace == "bw2"
+
+
+def test_the_spot_check_flies_each_method_as_the_real_time_stack_can():
+    from codrone.paper_eval.realtime import REPO, demo_args
+
     cfg = load_config()
-    specs, note = spot_check_specs(cfg, capabilities.detect())
-    assert specs and all(s.policy == "navnet" and s.trace is None for s in specs)
+    flights, note = spot_check_specs(cfg, capabilities.detect())
+    by_method: dict[str, list] = {}
+    for f in flights:
+        by_method.setdefault(f.spec.method, []).append(f)
+    # every method on every world and seed
+    assert {m: len(fs) for m, fs in by_method.items()} == {"navnet": 4, "codrone": 4}
+    assert {(f.spec.world, f.spec.seed) for f in by_method["codrone"]} == {
+        (w, s) for w in ("mixed", "medium") for s in (4000, 4001)}  # fmt: skip
+    navnet = by_method["navnet"][0]
+    assert navnet.spec.trace is None and navnet.demo == {"policy": "navnet", "no_edge": True,
+                                                         "no_vlm": True}  # fmt: skip
+    codrone = by_method["codrone"][0]
+    twin = dict(codrone.spec.options)  # the grid's method, [latency]'s profiles included
+    assert codrone.spec.trace == "bw2" and twin["scheduler"] == "a2c" and twin["vlm"] == "standin"
+    assert (twin["profile"], twin["edge_profile"]) == ("jetson-nano", "gpu-workstation")
+    depth = f"standin:{REPO / 'edge/weights/standin_depth_broad2.onnx'}"
+    assert codrone.demo == {"policy": "navnet", "scheduler": "a2c", "caa": "steer",
+                            "depth": depth, "rtt_ms": 40.0, "no_edge": False,
+                            "no_vlm": False}  # fmt: skip
+    assert "compute profiles" in note
+    args = demo_args(codrone, Path("out/x"))
+    assert (args.scheduler, args.caa, args.depth, args.trace, args.v_max, args.duration,
+            args.difficulty, args.no_vlm) == ("a2c", "steer", depth, "bw2", 2.0, 60.0,
+                                              codrone.spec.world, False)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "method, why",
+    [("codrone-novlm", "hover ablation"), ("codrone-mappilot", "perception pilot"),
+     ("codrone-paper", "stalled trigger"), ("oracle", "not a companion policy"),
+     ("local", "no scheduler 'local'")],
+)  # fmt: skip
+def test_a_method_the_real_time_stack_cannot_fly_is_named_with_the_reason(method, why):
+    cfg = load_config()
+    cfg = replace(cfg, spot_check=replace(cfg.spot_check, methods=(method,)))
+    flights, note = spot_check_specs(cfg, capabilities.detect())
+    assert flights == [] and why in note and cfg.methods[method].label in note
+
+
+def test_the_spot_check_compares_within_its_tolerance():
     sim = {"distance_m": 100.0, "end_reason": "time_limit"}
     assert agree(sim, {"distance_m": 85.0, "end_reason": "time_limit"}, 10.0, 0.2)
     assert not agree(sim, {"distance_m": 75.0, "end_reason": "time_limit"}, 10.0, 0.2)
@@ -352,17 +411,18 @@ def test_the_spot_check_compares_within_its_tolerance():
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_a_real_time_flight_agrees_with_its_simulated_time_twin(tmp_path):
-    text = DEFAULT_CONFIG.read_text().replace('seeds = "4000-4001"\ntime_limit_s = 60.0',
-                                              'seeds = "4000"\ntime_limit_s = 20.0')  # fmt: skip
-    assert 'seeds = "4000"\ntime_limit_s = 20.0' in text
-    (tmp_path / "spot.toml").write_text(text)
-    cfg = load_config(tmp_path / "spot.toml")
+    cfg = load_config()
+    cfg = replace(cfg, spot_check=replace(cfg.spot_check, methods=("navnet",),
+                                          worlds=("medium",), seeds=(4000,),
+                                          time_limit_s=20.0))  # fmt: skip
     store = ResultStore(tmp_path / "flights.jsonl")
     result = run_spot_check(cfg, capabilities.detect(), store, tmp_path)
     assert len(result["rows"]) == 1 and len(store.records()) == 1
     row = result["rows"][0]
+    assert (row["method"], row["world"], row["seed"]) == ("navnet", "medium", 4000)
     assert row["real-time distance m"] is not None, row
-    summary = json.loads((tmp_path / "spot_check" / "medium-4000" / "summary.json").read_text())
+    summary = json.loads((tmp_path / "spot_check" / "navnet-medium-4000" / "summary.json")
+                         .read_text())  # fmt: skip
     # The twin is NavNet onboard: no edge link, no VLM stand-in in the real-time flight.
     assert set(summary["exit_codes"]) == {"companion", "bridge"}, summary["exit_codes"]
     # Both flights are 20 s of the bridge's simulated time from the first OFFBOARD.

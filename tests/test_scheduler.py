@@ -141,3 +141,29 @@ def test_companion_rule_tracks_state_and_never_asks_onboard_depth():
     assert rule.choose(0.0, 0.4, 2.5) == Action("onboard")  # no depth model on the drone
     rule.choose(0.0, 0.8, 2.5)
     assert sched.x[2] == pytest.approx(2 * 0.6 - 1)  # ap over the two p values
+
+
+def test_the_companion_rule_feeds_the_extended_state_as_the_simulated_flight_does():
+    from companion.offload import FlownDecision
+
+    class Reads8:
+        name, nav_colour, inputs = "reads-8", "gray", 8
+
+        def choose(self, x, rng):
+            self.x = x
+            return Action("edge", True, 80)
+
+    sched = Reads8()
+    rule = SchedulerRule(sched)
+    assert rule.extended
+    rule.choose(0.0, 0.2, 5.0, t_s=10.0)
+    assert sched.x[4:].tolist() == pytest.approx([-1.0, -1.0, 1.0, -1.0])  # nothing seen yet
+    rule.observe(FlownDecision(speed_m_s=1.5, t_s=10.0, window_risk=0.75, novelty=1.5))
+    rule.choose(0.0, 0.2, 5.0, t_s=10.5)
+    # novelty 1.5 → 0.5; risk 0.75 → 0.5; age 0.5 s → -0.5; 1.5 m/s → 0
+    assert sched.x[4:].tolist() == pytest.approx([0.5, 0.5, -0.5, 0.0])
+    tracker = StateTracker()  # the simulated-time flight's route to the same state
+    tracker.update(0.0, 0.2, 1.5)
+    tracker.observe_novelty(1.5)
+    tracker.observe_depth(0.75, 10.0)
+    assert tracker.features(10.5)[4:].tolist() == pytest.approx(sched.x[4:].tolist())

@@ -4,7 +4,8 @@ Parts, in start order (each a ``codrone`` subcommand with its log in the output 
 
 1. the SITL bridge (``codrone sitl``): world, vehicle, camera, the PX4 stand-in;
 2. the edge (``codrone edge --depth standin``): NavNet + the stand-in depth network (a
-   stand-in for Depth Anything V2) + DEGAGE + CAA — unless ``--no-edge``;
+   stand-in for Depth Anything V2; ``--depth`` names another) + DEGAGE + CAA — unless
+   ``--no-edge``;
 3. the VLM stand-in endpoint (``codrone vlm-standin --pilot perception``: classical vision on
    the images it is sent, not a VLM) — unless
    ``--no-vlm``;
@@ -88,6 +89,11 @@ def add_demo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--caa", choices=("paper", "steer"), default="paper",
                    help="CAA: the paper's or ours (docs/caa-steer.md)")  # fmt: skip
     p.add_argument("--no-edge", action="store_true", help="leave the edge out: onboard only")
+    p.add_argument(
+        "--depth", default=STANDIN_DEPTH,
+        help="the edge's depth model: standin[:FILE] (a stand-in for Depth Anything V2), "
+        "hf:MODEL, onnx:FILE (edge.depth.registry)",
+    )  # fmt: skip
     p.add_argument("--no-vlm", action="store_true", help="leave the VLM stand-in out")
     p.add_argument(
         "--scheduler", default="a2c", choices=COMPANION_SCHEDULERS,
@@ -184,8 +190,12 @@ def plan_demo(args: argparse.Namespace) -> DemoPlan:
         from companion.link_shaper import open_link_shaper
 
         open_link_shaper(trace or "", 0.0)  # a bad trace fails here, before anything starts
+        depth = getattr(args, "depth", None) or STANDIN_DEPTH
+        kind, _, model_file = depth.partition(":")
+        if kind in ("standin", "onnx") and model_file and not Path(model_file).is_file():
+            raise ValueError(f"--depth {depth}: no file {model_file}")
         edge_port = free_port(socket.SOCK_STREAM)
-        edge = Part("edge", ["edge", "--port", str(edge_port), "--depth", STANDIN_DEPTH,
+        edge = Part("edge", ["edge", "--port", str(edge_port), "--depth", depth,
                              "--caa", settings["caa"]],
                     out / "edge.log", env={"CODRONE_EDGE_TOKEN": token},
                     ready=http_ok(f"http://127.0.0.1:{edge_port}/readyz"))  # fmt: skip

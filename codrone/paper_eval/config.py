@@ -56,13 +56,14 @@ class CaseStudyConfig:
 
 @dataclass(frozen=True)
 class SpotCheckConfig:
-    method: str
-    world: str
+    methods: tuple[str, ...]
+    worlds: tuple[str, ...]
     speed_m_s: float
     seeds: tuple[int, ...]
     time_limit_s: float
     distance_tolerance_m: float
     distance_tolerance_share: float
+    trace: str = "bw2"  # the link's trace, for the methods that use it
 
 
 @dataclass(frozen=True)
@@ -184,6 +185,42 @@ def _options(raw: dict, key: str, types: dict[str, type], where: str) -> dict[st
     return out
 
 
+def _spot_check(sc: dict, methods: dict) -> SpotCheckConfig:
+    """``[spot_check]``: ``methods`` and ``worlds`` (lists), or the older single ``method``
+    and ``world`` (the committed results' configs)."""
+    _known(sc, ("methods", "method", "worlds", "world", "trace", "speed_m_s", "seeds",
+                "time_limit_s", "distance_tolerance_m", "distance_tolerance_share"),
+           "[spot_check]")  # fmt: skip
+    lists = {}
+    for key in ("methods", "worlds"):
+        one = key[:-1]
+        if key in sc and one in sc:
+            raise ConfigError(f"[spot_check]: give {key} or {one}, not both")
+        lists[key] = (_strs(sc[key], f"[spot_check].{key}") if key in sc
+                      else _strs([sc.get(one, "medium" if one == "world" else None)],
+                                 f"[spot_check].{one}"))  # fmt: skip
+    for name in lists["methods"]:
+        if name not in methods:
+            raise ConfigError(f"[spot_check].methods: {name!r} has no [methods.{name}] table")
+    trace = sc.get("trace", "bw2")
+    if not isinstance(trace, str) or not trace:
+        raise ConfigError("[spot_check].trace must be a non-empty string")
+    return SpotCheckConfig(
+        methods=lists["methods"],
+        worlds=lists["worlds"],
+        trace=trace,
+        speed_m_s=_pos(sc.get("speed_m_s", 2.0), "[spot_check].speed_m_s"),
+        seeds=_seeds(sc.get("seeds", "4000"), "[spot_check].seeds"),
+        time_limit_s=_pos(sc.get("time_limit_s", 60.0), "[spot_check].time_limit_s"),
+        distance_tolerance_m=_pos(
+            sc.get("distance_tolerance_m", 10.0), "[spot_check].distance_tolerance_m"
+        ),  # fmt: skip
+        distance_tolerance_share=_pos(
+            sc.get("distance_tolerance_share", 0.2), "[spot_check].distance_tolerance_share"
+        ),  # fmt: skip
+    )
+
+
 def parse_config(raw: dict, path: str = "<config>") -> PaperConfig:
     """A :class:`PaperConfig` from the TOML's dict; raises :class:`ConfigError`."""
     where = Path(path).name
@@ -208,11 +245,7 @@ def parse_config(raw: dict, path: str = "<config>") -> PaperConfig:
             raise ConfigError(f"[case_study].methods: {name!r} has no [methods.{name}] table")
     if not isinstance(cs.get("seed"), int):
         raise ConfigError("[case_study].seed must be an integer")
-    sc = _table(raw, "spot_check", where)
-    _known(sc, ("method", "world", "speed_m_s", "seeds", "time_limit_s", "distance_tolerance_m",
-                "distance_tolerance_share"), "[spot_check]")  # fmt: skip
-    if sc.get("method") not in methods:
-        raise ConfigError(f"[spot_check].method {sc.get('method')!r} has no [methods.*] table")
+    spot_check = _spot_check(_table(raw, "spot_check", where), methods)
     report = raw.get("report", {})
     _known(report, ("bandwidth_speed_m_s", "vlm_method", "vlm_ablation", "claims_method",
                     "claims_ablation", "ours_method", "ours_ablation"), "[report]")  # fmt: skip
@@ -247,19 +280,7 @@ def parse_config(raw: dict, path: str = "<config>") -> PaperConfig:
                 cs.get("quick_time_limit_s", 20.0), "[case_study].quick_time_limit_s"
             ),  # fmt: skip
         ),
-        spot_check=SpotCheckConfig(
-            method=sc["method"],
-            world=str(sc.get("world", "medium")),
-            speed_m_s=_pos(sc.get("speed_m_s", 2.0), "[spot_check].speed_m_s"),
-            seeds=_seeds(sc.get("seeds", "4000"), "[spot_check].seeds"),
-            time_limit_s=_pos(sc.get("time_limit_s", 60.0), "[spot_check].time_limit_s"),
-            distance_tolerance_m=_pos(
-                sc.get("distance_tolerance_m", 10.0), "[spot_check].distance_tolerance_m"
-            ),  # fmt: skip
-            distance_tolerance_share=_pos(
-                sc.get("distance_tolerance_share", 0.2), "[spot_check].distance_tolerance_share"
-            ),  # fmt: skip
-        ),
+        spot_check=spot_check,
         methods=methods,
         latency_options=tuple(sorted(latency.items())),
         bandwidth_speed_m_s=_pos(

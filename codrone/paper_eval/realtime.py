@@ -1,10 +1,19 @@
 """Real-time spot check: a few of the grid's flights again through the real-time SITL stack
-(``codrone demo``: the bridge and the companion as separate processes on loopback,
-MAVLink and the camera feed between them), compared with their simulated-time twins.
+(``codrone demo``: the bridge, the edge, the VLM stand-in and the companion as separate
+processes on loopback, MAVLink, the camera feed and HTTP between them), compared with
+their simulated-time twins.
 
-Only a method the companion itself can fly takes part: its policy must be a companion
-policy and it must use no scheduler, VLM or trace (today: NavNet onboard). The real-time
-stack's offloading, scheduler and VLM paths join when their sim-time twins exist.
+Each method of ``[spot_check]`` is mapped onto the demo's options (:func:`demo_options`):
+NavNet onboard flies the companion alone; a scheduled method flies the companion's
+scheduler over the link shaped by the spot check's trace, the edge with the method's depth
+model and CAA, and the VLM stand-in's perception pilot with the invocation strategy's
+triggers. A method the real-time stack cannot fly as configured (a sim-only policy, the
+hover ablation, the map pilot, the paper's two triggers alone, another safety bound) is
+left out with the reason.
+
+What the mapping cannot carry over: the twin charges the compute profiles of
+``[latency]`` (a Jetson Nano onboard, a GPU workstation at the edge), the real-time stack
+spends this machine's compute, and each row shows both runtimes' mean end-to-end latency.
 """
 
 from __future__ import annotations
@@ -12,40 +21,114 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from codrone.paper_eval.capabilities import Capabilities, passed_options
-from codrone.paper_eval.config import PaperConfig
-from codrone.paper_eval.grid import FlightSpec, flight_key, method_specs, unavailable
+from codrone.paper_eval.config import MethodConfig, PaperConfig
+from codrone.paper_eval.grid import (
+    FlightSpec,
+    flight_key,
+    method_options,
+    method_specs,
+    unavailable,
+)
 from codrone.paper_eval.runner import run_flights
 from codrone.paper_eval.store import ResultStore, code_version
 
 log = logging.getLogger(__name__)
 
+REPO = Path(__file__).resolve().parents[2]
+# The demo's edge safety bound (codrone.demo.run: edge_deadline_s), ms.
+DEMO_DEADLINE_MS = 250.0
+# What the twin charges that the real-time stack replaces with this machine's compute.
+PROFILE_KEYS = ("profile", "edge_profile")
 
-def spot_check_specs(cfg: PaperConfig, caps: Capabilities) -> tuple[list[FlightSpec], str]:
-    """The simulated-time twins to compare, and a note (empty list: why not)."""
+
+@dataclass(frozen=True)
+class SpotFlight:
+    """One comparison: the simulated-time twin and the demo options of its real-time run
+    (besides the world, seed, time limit and output folder)."""
+
+    spec: FlightSpec
+    demo: dict[str, Any]
+
+
+def demo_options(cfg: PaperConfig, m: MethodConfig) -> dict[str, Any] | str:
+    """``m`` as ``codrone demo`` options, or why the real-time stack cannot fly it."""
     from companion.policy import POLICIES
+    from companion.settings import COMPANION_SCHEDULERS
 
+    if m.policy not in POLICIES:
+        return f"policy {m.policy!r} is not a companion policy (sim only)"
+    opts = passed_options(method_options(cfg, m))
+    scheduler = opts.pop("scheduler", None)
+    if scheduler is None:
+        if opts or m.network:
+            return f"a plain policy with {', '.join(sorted(opts)) or 'the link'} is sim only"
+        return {"policy": m.policy, "no_edge": True, "no_vlm": True}
+    if scheduler not in COMPANION_SCHEDULERS:
+        return f"the companion has no scheduler {scheduler!r}"
+    if not m.network:
+        return "a scheduled method off the link has no real-time twin"
+    vlm = str(opts.pop("vlm", "off"))
+    if vlm not in ("off", "standin"):
+        return f"the demo has no VLM mode {vlm!r} (the hover ablation is sim only)"
+    if opts.pop("vlm_pilot", "perception") != "perception":
+        return "the demo's VLM stand-in flies the perception pilot only"
+    if opts.pop("vlm_stall", True) is not True:
+        return "the demo always arms the stalled trigger beside the paper's two"
+    deadline = float(opts.pop("deadline_ms", DEMO_DEADLINE_MS))
+    if deadline != DEMO_DEADLINE_MS:
+        return f"the demo's edge safety bound is {DEMO_DEADLINE_MS:g} ms, not {deadline:g}"
+    for key in PROFILE_KEYS:  # this machine's compute instead: the note says so
+        opts.pop(key, None)
+    out = {"policy": m.policy, "scheduler": scheduler, "caa": opts.pop("caa_mode", "paper"),
+           "depth": _depth_spec(str(opts.pop("depth_model", "standin"))),
+           "rtt_ms": float(opts.pop("rtt_ms", 40.0)), "no_edge": False,
+           "no_vlm": vlm == "off"}  # fmt: skip
+    if opts:
+        return f"the real-time stack takes no {', '.join(sorted(opts))}"
+    return out
+
+
+def _depth_spec(spec: str) -> str:
+    """A depth spec with its file made absolute (the twin reads it from the repository
+    root; the demo's edge may run elsewhere)."""
+    kind, sep, arg = spec.partition(":")
+    if sep and arg and kind in ("standin", "onnx") and not Path(arg).is_absolute():
+        return f"{kind}:{REPO / arg}"
+    return spec
+
+
+def spot_check_specs(cfg: PaperConfig, caps: Capabilities) -> tuple[list[SpotFlight], str]:
+    """The flights to compare, and a note: what is flown, and each method or world left
+    out with the reason."""
     sc = cfg.spot_check
-    m = cfg.methods[sc.method]
-    reason = unavailable(cfg, m, caps)
-    if reason:
-        return [], f"{m.label} is not available: {reason}"
-    if m.network or passed_options(m.options) or m.policy not in POLICIES:
-        return [], (
-            f"{m.label} needs parts the real-time companion cannot fly in this "
-            "comparison yet (a scheduler, the VLM, a trace or a sim-only policy)"
-        )
-    specs = [
-        s
-        for seed in sc.seeds
-        for s in method_specs(cfg, m, sc.world, seed, sc.speed_m_s, sc.time_limit_s, ())
-    ]
-    return specs, (f"{m.label} ({m.policy}), {sc.world} seeds {', '.join(map(str, sc.seeds))}, "
-                   f"{sc.speed_m_s:g} m/s, {sc.time_limit_s:g} s: real-time SITL (bridge + "
-                   "companion processes) vs the simulated-time evaluator")  # fmt: skip
+    flights: list[SpotFlight] = []
+    notes: list[str] = []
+    worlds = [w for w in sc.worlds if w in caps.world_kinds]
+    notes += [f"world {w!r} is not available here" for w in sc.worlds if w not in worlds]
+    flown = []
+    for name in sc.methods:
+        m = cfg.methods[name]
+        options = demo_options(cfg, m)
+        reason = unavailable(cfg, m, caps) or (options if isinstance(options, str) else None)
+        if reason or isinstance(options, str):
+            notes.append(f"{m.label} is not flown: {reason}")
+            continue
+        flown.append(m.label)
+        flights += [SpotFlight(s, options) for w in worlds for seed in sc.seeds
+                    for s in method_specs(cfg, m, w, seed, sc.speed_m_s, sc.time_limit_s,
+                                          (sc.trace,))]  # fmt: skip
+    head = (f"{', '.join(flown) or 'no method'} on {', '.join(worlds) or 'no world'}, seeds "
+            f"{', '.join(map(str, sc.seeds))}, {sc.speed_m_s:g} m/s, {sc.time_limit_s:g} s, "
+            f"trace {sc.trace} where the link is used: real-time SITL (bridge, edge, VLM "
+            "stand-in and companion processes) vs the simulated-time evaluator, which "
+            "charges [latency]'s compute profiles where the real-time stack spends this "
+            "machine's")  # fmt: skip
+    return flights, "; ".join([head, *notes])
 
 
 def agree(sim: dict[str, Any], rt: dict[str, Any], tol_m: float, tol_share: float) -> bool:
@@ -57,39 +140,71 @@ def agree(sim: dict[str, Any], rt: dict[str, Any], tol_m: float, tol_share: floa
     return rt["end_reason"] == sim["end_reason"] and close
 
 
+def demo_args(flight: SpotFlight, out: Path) -> argparse.Namespace:
+    """The demo's arguments for one real-time run (the demo's own defaults for the rest)."""
+    from codrone.demo.run import add_demo_arguments
+
+    spec = flight.spec
+    parser = argparse.ArgumentParser()
+    add_demo_arguments(parser)
+    args = parser.parse_args([])
+    vars(args).update(seed=spec.seed, difficulty=spec.world, duration=spec.time_limit_s,
+                      speed=1.0, v_max=spec.speed_m_s, trace=spec.trace, out=str(out),
+                      **flight.demo)  # fmt: skip
+    return args
+
+
+def _mean(stats: Any) -> float | None:
+    value = stats.get("mean") if isinstance(stats, dict) else None
+    return None if value is None else round(float(value), 1)
+
+
+def spot_row(spec: FlightSpec, sim: dict[str, Any], rt: dict[str, Any], ok: bool) -> dict:
+    """One row of the table: both runtimes' distance and end, and where they may part:
+    the mean e2e latency, the share of decisions the edge answered, VLM sessions."""
+    rt_decisions = rt.get("decisions") or 0
+    edge = rt.get("edge") or {}
+    rt_edge = (None if not rt_decisions or "replies_used" not in edge
+               else round(edge["replies_used"] / rt_decisions, 2))  # fmt: skip
+    scheduled = bool(sim.get("scheduler"))
+    return {"method": spec.method, "world": spec.world, "seed": spec.seed,
+            "sim distance m": round(sim["distance_m"], 1),
+            "real-time distance m": (None if rt.get("distance_m") is None
+                                     else round(rt["distance_m"], 1)),
+            "sim end": sim["end_reason"], "real-time end": rt["end_reason"],
+            "sim e2e ms": _mean(sim.get("e2e_ms")),
+            "real-time e2e ms": _mean(rt.get("e2e_latency_ms")),
+            "sim edge share": round(sim.get("edge_share", 0.0), 2) if scheduled else None,
+            "real-time edge share": rt_edge if scheduled else None,
+            "sim VLM sessions": sim.get("vlm_sessions", 0),
+            "real-time VLM sessions": (rt.get("vlm") or {}).get("sessions", 0),
+            "agree": "yes" if ok else "no"}  # fmt: skip
+
+
 def run_spot_check(cfg: PaperConfig, caps: Capabilities, store: ResultStore, out: Path,
                    workers: int = 1) -> dict[str, Any]:  # fmt: skip
     """Fly the twins (if not stored yet) and their real-time runs; write and return
     ``out/spot_check.json``."""
     from codrone.demo.run import run_demo
 
-    specs, note = spot_check_specs(cfg, caps)
+    flights, note = spot_check_specs(cfg, caps)
     sc = cfg.spot_check
     rows: list[dict[str, Any]] = []
-    if specs:
-        run_flights(specs, store, workers=workers, progress=False)
+    if flights:
+        run_flights([f.spec for f in flights], store, workers=workers, progress=False)
         by_key = {r["key"]: r for r in store.records()}
-        for spec in specs:
+        for flight in flights:
+            spec = flight.spec
             sim = by_key[flight_key(spec, code_version())]["result"]
-            demo_out = out / "spot_check" / f"{spec.world}-{spec.seed}"
-            # The twin flies onboard only: the demo's default edge (depth over a shaped
-            # link, ~4 Hz) and VLM stand-in would make this another method.
-            args = argparse.Namespace(seed=spec.seed, difficulty=spec.world,
-                                      duration=spec.time_limit_s, speed=1.0,
-                                      v_max=spec.speed_m_s, policy=spec.policy,
-                                      no_edge=True, no_vlm=True,
-                                      out=str(demo_out))  # fmt: skip
+            demo_out = out / "spot_check" / f"{spec.method}-{spec.world}-{spec.seed}"
             try:
-                rt = run_demo(args)
-            except RuntimeError as exc:
-                log.error("real-time flight seed %d failed: %s", spec.seed, exc)
+                rt = run_demo(demo_args(flight, demo_out))
+            except RuntimeError as exc:  # PartFailed too: one line names the part
+                log.error("real-time flight %s %s %d failed: %s", spec.method, spec.world,
+                          spec.seed, exc)  # fmt: skip
                 rt = {"distance_m": None, "end_reason": f"failed: {exc}"}
             ok = agree(sim, rt, sc.distance_tolerance_m, sc.distance_tolerance_share)
-            rows.append({"seed": spec.seed, "sim distance m": round(sim["distance_m"], 1),
-                         "real-time distance m": (None if rt["distance_m"] is None
-                                                  else round(rt["distance_m"], 1)),
-                         "sim end": sim["end_reason"], "real-time end": rt["end_reason"],
-                         "agree": "yes" if ok else "no"})  # fmt: skip
+            rows.append(spot_row(spec, sim, rt, ok))
     result = {"note": note, "rows": rows, "agreed": sum(r["agree"] == "yes" for r in rows),
               "tolerance_m": sc.distance_tolerance_m,
               "tolerance_share": sc.distance_tolerance_share}  # fmt: skip
