@@ -348,7 +348,7 @@ def test_the_spot_check_names_methods_and_worlds_and_takes_the_older_single_keys
 
     sc = load_config().spot_check
     assert sc.methods == ("navnet", "codrone") and sc.worlds == ("mixed", "medium")
-    assert sc.trace == "bw2" and sc.seeds == (4000, 4001)
+    assert sc.trace == "bw2" and sc.seeds == (4100, 4101)
     raw = tomllib.loads(DEFAULT_CONFIG.read_text())
     for key in ("methods", "worlds", "trace"):
         raw["spot_check"].pop(key)
@@ -368,7 +368,7 @@ def test_the_spot_check_flies_each_method_as_the_real_time_stack_can():
     # every method on every world and seed
     assert {m: len(fs) for m, fs in by_method.items()} == {"navnet": 4, "codrone": 4}
     assert {(f.spec.world, f.spec.seed) for f in by_method["codrone"]} == {
-        (w, s) for w in ("mixed", "medium") for s in (4000, 4001)}  # fmt: skip
+        (w, s) for w in ("mixed", "medium") for s in (4100, 4101)}  # fmt: skip
     navnet = by_method["navnet"][0]
     assert navnet.spec.trace is None and navnet.demo == {"policy": "navnet", "no_edge": True,
                                                          "no_vlm": True}  # fmt: skip

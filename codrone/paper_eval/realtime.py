@@ -161,7 +161,7 @@ def _mean(stats: Any) -> float | None:
 
 def spot_row(spec: FlightSpec, sim: dict[str, Any], rt: dict[str, Any], ok: bool) -> dict:
     """One row of the table: both runtimes' distance and end, and where they may part:
-    the mean e2e latency, the share of decisions the edge answered, VLM sessions."""
+    decisions flown, the mean e2e latency, the share the edge answered, VLM sessions."""
     rt_decisions = rt.get("decisions") or 0
     edge = rt.get("edge") or {}
     rt_edge = (None if not rt_decisions or "replies_used" not in edge
@@ -172,6 +172,7 @@ def spot_row(spec: FlightSpec, sim: dict[str, Any], rt: dict[str, Any], ok: bool
             "real-time distance m": (None if rt.get("distance_m") is None
                                      else round(rt["distance_m"], 1)),
             "sim end": sim["end_reason"], "real-time end": rt["end_reason"],
+            "sim decisions": sim.get("decisions"), "real-time decisions": rt.get("decisions"),
             "sim e2e ms": _mean(sim.get("e2e_ms")),
             "real-time e2e ms": _mean(rt.get("e2e_latency_ms")),
             "sim edge share": round(sim.get("edge_share", 0.0), 2) if scheduled else None,
