@@ -11,9 +11,10 @@ triggers. A method the real-time stack cannot fly as configured (a sim-only poli
 hover ablation, the map pilot, the paper's two triggers alone, another safety bound) is
 left out with the reason.
 
-What the mapping cannot carry over: the twin charges the compute profiles of
-``[latency]`` (a Jetson Nano onboard, a GPU workstation at the edge), the real-time stack
-spends this machine's compute, and each row shows both runtimes' mean end-to-end latency.
+What the mapping cannot carry over: the twin charges a plain policy no latency and a
+scheduled method the compute profiles of ``[latency]`` (a Jetson Nano onboard, a GPU
+workstation at the edge), the real-time stack spends this machine's compute; each row
+shows both runtimes' decisions flown and mean end-to-end latency.
 """
 
 from __future__ import annotations
@@ -126,8 +127,8 @@ def spot_check_specs(cfg: PaperConfig, caps: Capabilities) -> tuple[list[SpotFli
             f"{', '.join(map(str, sc.seeds))}, {sc.speed_m_s:g} m/s, {sc.time_limit_s:g} s, "
             f"trace {sc.trace} where the link is used: real-time SITL (bridge, edge, VLM "
             "stand-in and companion processes) vs the simulated-time evaluator, which "
-            "charges [latency]'s compute profiles where the real-time stack spends this "
-            "machine's")  # fmt: skip
+            "charges a plain policy no latency and a scheduled method [latency]'s compute "
+            "profiles where the real-time stack spends this machine's compute")  # fmt: skip
     return flights, "; ".join([head, *notes])
 
 
