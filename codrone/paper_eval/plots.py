@@ -65,6 +65,8 @@ def plot_grid(
 ) -> bool:  # fmt: skip
     """Rows: one (aggregate, y label) each; columns: worlds. False (nothing written) when
     no method has data."""
+    if not worlds or not aggs:  # a store with none of the grid's flights (--spot-check alone)
+        return False
     width = max(8.0, 5.2 * len(worlds))
     fig, axes = plt.subplots(len(aggs), len(worlds), figsize=(width, 3.4 * len(aggs) + 0.6),
                              squeeze=False)  # fmt: skip
