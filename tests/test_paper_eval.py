@@ -400,6 +400,30 @@ def test_a_method_the_real_time_stack_cannot_fly_is_named_with_the_reason(method
     assert flights == [] and why in note and cfg.methods[method].label in note
 
 
+def test_a_spot_row_says_where_the_runtimes_may_part():
+    from codrone.paper_eval.realtime import spot_row, twin_start_s
+
+    cfg = load_config()
+    flights, _ = spot_check_specs(cfg, capabilities.detect())
+    spec = next(f.spec for f in flights if f.spec.method == "codrone")
+    start = twin_start_s(spec)
+    assert 1.0 < start < 10.0  # the twin's take-off to 2 m, in world time
+    sim = {"distance_m": 81.24, "end_reason": "time_limit", "scheduler": "a2c",
+           "edge_share": 1.0, "decisions": 599, "e2e_ms": {"mean": 54.71}, "vlm_sessions": 0}
+    rt = {"distance_m": 102.93, "end_reason": "time_limit", "decisions": 289,
+          "e2e_latency_ms": {"mean": 180.1}, "edge": {"replies_used": 289},
+          "vlm": {"sessions": 1}, "bridge": {"sim_time_s": 73.28, "flight_duration_s": 60.0}}
+    row = spot_row(spec, sim, rt, False, start)
+    assert (row["method"], row["world"], row["seed"]) == ("codrone", spec.world, spec.seed)
+    assert row["sim distance m"] == 81.2 and row["real-time distance m"] == 102.9
+    assert row["real-time start world s"] == 13.28 and row["sim start world s"] == round(start, 2)
+    assert (row["sim e2e ms"], row["real-time e2e ms"]) == (54.7, 180.1)
+    assert (row["sim edge share"], row["real-time edge share"]) == (1.0, 1.0)
+    assert row["real-time VLM sessions"] == 1 and row["agree"] == "no"
+    failed = spot_row(spec, sim, {"distance_m": None, "end_reason": "failed: x"}, False)
+    assert failed["real-time distance m"] is None and failed["real-time start world s"] is None
+
+
 def test_the_spot_check_compares_within_its_tolerance():
     sim = {"distance_m": 100.0, "end_reason": "time_limit"}
     assert agree(sim, {"distance_m": 85.0, "end_reason": "time_limit"}, 10.0, 0.2)

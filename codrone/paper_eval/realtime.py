@@ -43,6 +43,8 @@ log = logging.getLogger(__name__)
 REPO = Path(__file__).resolve().parents[2]
 # The demo's edge safety bound (codrone.demo.run: edge_deadline_s), ms.
 DEMO_DEADLINE_MS = 250.0
+# The twin's cruise altitude (codrone.sim.flight.SimFlight's), m.
+TWIN_ALTITUDE_M = 2.0
 # What the twin charges that the real-time stack replaces with this machine's compute.
 PROFILE_KEYS = ("profile", "edge_profile")
 
@@ -160,9 +162,35 @@ def _mean(stats: Any) -> float | None:
     return None if value is None else round(float(value), 1)
 
 
-def spot_row(spec: FlightSpec, sim: dict[str, Any], rt: dict[str, Any], ok: bool) -> dict:
+def twin_start_s(spec: FlightSpec) -> float:
+    """The world time (s) the twin's flight starts at: when its take-off ends. The
+    world's moving obstacles walk from world time 0 in either runtime, so a flight that
+    starts later meets them elsewhere."""
+    from codrone.sim.flight import take_off
+    from sitl_bridge.sim import SimConfig, SimCore
+    from sitl_bridge.world import generate_world
+
+    sim = SimCore(generate_world(spec.seed, spec.world), SimConfig())
+    try:
+        take_off(sim, TWIN_ALTITUDE_M)
+        return float(sim.t_s)
+    finally:
+        sim.close()
+
+
+def _rt_start_s(rt: dict[str, Any]) -> float | None:
+    """The world time of the real-time flight's first OFFBOARD (the bridge's clock)."""
+    bridge = rt.get("bridge") or {}
+    if bridge.get("sim_time_s") is None or bridge.get("flight_duration_s") is None:
+        return None
+    return round(float(bridge["sim_time_s"]) - float(bridge["flight_duration_s"]), 2)
+
+
+def spot_row(spec: FlightSpec, sim: dict[str, Any], rt: dict[str, Any], ok: bool,
+             sim_start_s: float | None = None) -> dict:  # fmt: skip
     """One row of the table: both runtimes' distance and end, and where they may part:
-    decisions flown, the mean e2e latency, the share the edge answered, VLM sessions."""
+    the world time each flight started at, decisions flown, the mean e2e latency, the
+    share the edge answered, VLM sessions."""
     rt_decisions = rt.get("decisions") or 0
     edge = rt.get("edge") or {}
     rt_edge = (None if not rt_decisions or "replies_used" not in edge
@@ -173,6 +201,8 @@ def spot_row(spec: FlightSpec, sim: dict[str, Any], rt: dict[str, Any], ok: bool
             "real-time distance m": (None if rt.get("distance_m") is None
                                      else round(rt["distance_m"], 1)),
             "sim end": sim["end_reason"], "real-time end": rt["end_reason"],
+            "sim start world s": None if sim_start_s is None else round(sim_start_s, 2),
+            "real-time start world s": _rt_start_s(rt),
             "sim decisions": sim.get("decisions"), "real-time decisions": rt.get("decisions"),
             "sim e2e ms": _mean(sim.get("e2e_ms")),
             "real-time e2e ms": _mean(rt.get("e2e_latency_ms")),
@@ -206,7 +236,7 @@ def run_spot_check(cfg: PaperConfig, caps: Capabilities, store: ResultStore, out
                           spec.seed, exc)  # fmt: skip
                 rt = {"distance_m": None, "end_reason": f"failed: {exc}"}
             ok = agree(sim, rt, sc.distance_tolerance_m, sc.distance_tolerance_share)
-            rows.append(spot_row(spec, sim, rt, ok))
+            rows.append(spot_row(spec, sim, rt, ok, twin_start_s(spec)))
     result = {"note": note, "rows": rows, "agreed": sum(r["agree"] == "yes" for r in rows),
               "tolerance_m": sc.distance_tolerance_m,
               "tolerance_share": sc.distance_tolerance_share}  # fmt: skip
