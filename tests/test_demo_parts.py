@@ -170,3 +170,19 @@ def test_the_timeline_breaks_its_lines_where_no_decision_was_flown():
                      10.0)  # fmt: skip
     assert list(series["t"]) == pytest.approx([0.0, 0.1, 10.05, 20.0])
     assert np.isnan(series["p"][2]) and series["p"][3] == 0.3
+
+
+def test_the_demo_passes_the_depth_model_on_and_refuses_a_missing_file(tmp_path):
+    import argparse
+
+    from codrone.demo.run import add_demo_arguments, plan_demo
+
+    parser = argparse.ArgumentParser()
+    add_demo_arguments(parser)
+    plan = plan_demo(parser.parse_args(["--out", str(tmp_path)]))
+    assert plan.edge is not None and plan.edge.args[3:5] == ["--depth", "standin"]
+    model = "standin:edge/weights/standin_depth_broad2.onnx"
+    plan = plan_demo(parser.parse_args(["--out", str(tmp_path), "--depth", model]))
+    assert plan.edge is not None and plan.edge.args[3:5] == ["--depth", model]
+    with pytest.raises(ValueError, match="no file"):
+        plan_demo(parser.parse_args(["--out", str(tmp_path), "--depth", "standin:none.onnx"]))
