@@ -424,6 +424,20 @@ def test_a_spot_row_says_where_the_runtimes_may_part():
     assert failed["real-time distance m"] is None and failed["real-time start world s"] is None
 
 
+def test_the_aligned_twin_starts_at_the_given_world_time_and_is_the_twin_at_its_own():
+    from codrone.paper_eval.flight import fly_spec
+    from codrone.paper_eval.realtime import fly_aligned_twin, twin_start_s
+
+    cfg = load_config()
+    flights, _ = spot_check_specs(cfg, capabilities.detect())
+    spec = replace(next(f.spec for f in flights if f.spec.method == "navnet"), time_limit_s=4.0)
+    twin = fly_spec(spec.to_dict())
+    same = fly_aligned_twin(spec, twin_start_s(spec))  # no hover: the twin, bit for bit
+    assert same["distance_m"] == twin["distance_m"] and same["decisions"] == twin["decisions"]
+    later = fly_aligned_twin(spec, twin_start_s(spec) + 5.0)
+    assert later["duration_s"] == pytest.approx(4.0, abs=0.02)  # the flight is as long
+
+
 def test_the_spot_check_compares_within_its_tolerance():
     sim = {"distance_m": 100.0, "end_reason": "time_limit"}
     assert agree(sim, {"distance_m": 85.0, "end_reason": "time_limit"}, 10.0, 0.2)

@@ -178,6 +178,21 @@ def twin_start_s(spec: FlightSpec) -> float:
         sim.close()
 
 
+def fly_aligned_twin(spec: FlightSpec, start_world_s: float) -> dict[str, Any]:
+    """The twin again, its flight started at ``start_world_s`` of world time (a hover
+    after its take-off until then) — where the real-time flight started, so both meet
+    the world's moving obstacles at the same phase. Not stored: it is keyed on a start
+    no grid flight has. The spot check judges agreement on this one."""
+    from functools import partial
+
+    from codrone.paper_eval.flight import Flyers, fly_spec
+    from codrone.sim.flight import fly, fly_scheduled
+
+    flyers = Flyers(partial(fly, start_world_s=start_world_s),
+                    partial(fly_scheduled, start_world_s=start_world_s))  # fmt: skip
+    return fly_spec(spec.to_dict(), flyers)
+
+
 def _rt_start_s(rt: dict[str, Any]) -> float | None:
     """The world time of the real-time flight's first OFFBOARD (the bridge's clock)."""
     bridge = rt.get("bridge") or {}
@@ -235,8 +250,15 @@ def run_spot_check(cfg: PaperConfig, caps: Capabilities, store: ResultStore, out
                 log.error("real-time flight %s %s %d failed: %s", spec.method, spec.world,
                           spec.seed, exc)  # fmt: skip
                 rt = {"distance_m": None, "end_reason": f"failed: {exc}"}
-            ok = agree(sim, rt, sc.distance_tolerance_m, sc.distance_tolerance_share)
-            rows.append(spot_row(spec, sim, rt, ok, twin_start_s(spec)))
+            start = _rt_start_s(rt)
+            aligned = None if start is None else fly_aligned_twin(spec, start)
+            judged = aligned if aligned is not None else sim
+            ok = agree(judged, rt, sc.distance_tolerance_m, sc.distance_tolerance_share)
+            row = spot_row(spec, sim, rt, ok, twin_start_s(spec))
+            if aligned is not None:
+                row["aligned sim distance m"] = round(aligned["distance_m"], 1)
+                row["aligned sim end"] = aligned["end_reason"]
+            rows.append(row)
     result = {"note": note, "rows": rows, "agreed": sum(r["agree"] == "yes" for r in rows),
               "tolerance_m": sc.distance_tolerance_m,
               "tolerance_share": sc.distance_tolerance_share}  # fmt: skip

@@ -408,8 +408,10 @@ def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
         w.p(md_table(pd.DataFrame(s["rows"])))
         w.p(
             f"Tolerance: |real-time − simulated-time distance| ≤ max({s['tolerance_m']:g} m, "
-            f"{100 * s['tolerance_share']:g} %) and the same end reason. "
-            f"Agreed: {s['agreed']} of {len(s['rows'])}."
+            f"{100 * s['tolerance_share']:g} %) and the same end reason, judged on the "
+            "twin started at the real-time flight's world time (`aligned sim`: the world's "
+            "moving obstacles then stand where the real-time drone met them) where the "
+            f"bridge reports it. Agreed: {s['agreed']} of {len(s['rows'])}."
         )
     else:
         w.p("Not run for this report (`codrone eval paper --spot-check`).")

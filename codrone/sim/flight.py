@@ -214,9 +214,12 @@ class SimFlight:
         observe=None,
         vlm: SimVlm | None = None,
         caa_mode: str = "paper",
+        start_world_s: float = 0.0,
     ) -> None:
         if time_limit_s <= 0.0 or decision_hz <= 0.0:
             raise ValueError("time_limit_s and decision_hz must be > 0")
+        if not math.isfinite(start_world_s):
+            raise ValueError(f"start_world_s must be finite, got {start_world_s}")
         self.world, self.pipeline, self.control = world, pipeline, control
         self.time_limit_s, self.period_s = time_limit_s, 1.0 / decision_hz
         self.stop_window_s, self.stop_progress_m = stop_window_s, stop_progress_m
@@ -229,6 +232,11 @@ class SimFlight:
         self.sim = SimCore(world, replace(sim_config or SimConfig(),
                                           render_on_demand=self.render_on_demand))  # fmt: skip
         take_off(self.sim, altitude_m)
+        # Hover until the world's clock reads ``start_world_s``: the world's moving
+        # obstacles walk from world time 0, so a twin of a flight that started later
+        # (the real-time stack's first OFFBOARD) meets them where that flight did.
+        while self.sim.t_s < start_world_s - 1e-9 and not self.sim.done:
+            self.sim.step()
         self.t0 = self.sim.t_s
         self.state = caa.ControlState()
         self.caa_mode, self.caa_state = check_mode(caa_mode), CaaState()
@@ -490,6 +498,7 @@ def fly(
     vlm: SimVlm | str | None = None,
     caa_mode: str = "paper",
     timeline: list[DecisionInfo] | None = None,
+    start_world_s: float = 0.0,
 ) -> FlightRecord:
     """Fly a plain ``policy`` (onboard, a fixed ``decision_latency_s``, 0 by default)
     through ``world`` for up to ``time_limit_s`` sim seconds. A policy with an
@@ -497,7 +506,8 @@ def fly(
     ``vlm`` (:class:`codrone.sim.vlm.SimVlm`, or its mode by name: ``"standin"``, or
     ``"hover"`` / ``"none"`` for the paper's ablation; ``"off"`` or None for no module)
     watches every flown decision and, on a trigger, runs a session in simulated time.
-    ``timeline`` collects every decision when given."""
+    ``timeline`` collects every decision when given; ``start_world_s``: the world time
+    the flight starts at (a hover after the take-off until then; see SimFlight)."""
     if decision_latency_s < 0.0:
         raise ValueError("decision_latency_s must be >= 0")
     if isinstance(vlm, str):
@@ -507,7 +517,7 @@ def fly(
         try:
             return fly(world, policy, control, time_limit_s, decision_hz, decision_latency_s,
                        altitude_m, sim_config, stop_window_s, stop_progress_m, caa_params,
-                       owned, caa_mode, timeline)  # fmt: skip
+                       owned, caa_mode, timeline, start_world_s)  # fmt: skip
         finally:
             if owned is not None:
                 owned.close()
@@ -515,7 +525,7 @@ def fly(
     with SimFlight(world, pipeline, control, time_limit_s, decision_hz, altitude_m, sim_config,
                    stop_window_s, stop_progress_m, caa_params,
                    observe=getattr(policy, "observe", None), vlm=vlm,
-                   caa_mode=caa_mode) as flight:  # fmt: skip
+                   caa_mode=caa_mode, start_world_s=start_world_s) as flight:  # fmt: skip
         while (info := flight.decide(None)) is not None:
             if timeline is not None:
                 timeline.append(info)
