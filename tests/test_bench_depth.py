@@ -66,5 +66,32 @@ def test_cli_writes_the_json_layout(tmp_path, capsys):
     assert data["reported_model"] == "new"
     assert set(data["by_class"]) >= {"seen", "novel", "moving", "background"}
     assert set(data["by_class"]["novel"]) >= {"abs_rel", "delta1", "occupancy_recall"}
+    assert set(data["by_width"]) == {"wide", "narrow"} and data["width_split_px"] == 2.0
+    assert set(data["by_width"]["narrow"]["by_class"]) == {"seen", "novel", "moving", "verge"}
     assert isinstance(data["by_kind"], dict)
     assert "AbsRel" in capsys.readouterr().out
+
+
+def test_apparent_width_is_the_thinner_run_so_a_long_wire_is_narrow():
+    from codrone.bench.depth import apparent_width_px
+
+    labels = np.full((40, 60), -1)
+    labels[10, 5:55] = 0  # a wire: 50 px long, 1 px thick
+    labels[20:30, 10:13] = 1  # a post 3 px across
+    labels[20:22, 40:50] = 2  # a board 2 px high
+    w = apparent_width_px(labels)
+    assert w[10, 30] == 1 and w[25, 11] == 3 and w[21, 45] == 2
+    assert w[0, 0] == 40  # the background's own runs: the caller keeps obstacles only
+
+
+def test_scores_split_by_apparent_width():
+    true, labels, world = _scene()
+    true[80:120, 70], labels[80:120, 70] = 6.0, 0  # a 1-px sliver of the novel obstacle
+    blind = _Tally()
+    _score(blind, np.full_like(true, 30.0), true, labels, world)
+    assert blind.summary("narrow:novel")["columns"] == 1
+    assert blind.summary("wide:novel")["columns"] == 10
+    assert blind.summary("narrow:kind:thin_pole")["pixels"] == 40
+    assert blind.summary("narrow:novel")["abs_rel"] == 4.0  # |30 - 6| / 6
+    assert blind.summary("wide:moving")["columns"] == 5
+    assert blind.summary("narrow:moving")["columns"] == 0

@@ -18,6 +18,13 @@ occupied at that range or nearer, which is what CAA acts on). Background reports
 ``false_occupancy`` instead: of the columns free to ``RECALL_RANGE_M``, the share the
 estimate puts nearer than ``RECALL_RANGE_M`` / 1.25. ``ms_per_frame``: each model's median
 wall time for one 200×200 frame, on this machine, in this run.
+
+``by_width`` splits the obstacle figures by what the camera can resolve: a pixel is
+``wide`` when the obstacle's mask through it is at least ``WIDTH_SPLIT_PX`` camera pixels
+across both along its row and along its column (:func:`apparent_width_px`: the shorter of
+the two runs), else ``narrow``; a column goes by the pixel DEGAGE's band sees nearest in
+it. A 4 cm wire at 10 m is 0.4 px thick in the 200 px frame: what is narrow no network
+input can hold, whatever it learnt.
 """
 
 from __future__ import annotations
@@ -43,6 +50,8 @@ from sitl_bridge.sim import SimConfig, SimCore
 from sitl_bridge.world import generate_world
 
 CLASSES = ("seen", "novel", "moving", "verge", "background")
+WIDTHS = ("wide", "narrow")  # apparent width >= / < WIDTH_SPLIT_PX
+WIDTH_SPLIT_PX = 2.0
 CAP_M = 50.0
 RECALL_RANGE_M = 10.0
 RANGE_RATIO = 1.25
@@ -127,6 +136,21 @@ def _frames(seed: int, difficulty: str, n: int):
             made += 1
 
 
+def _runs(labels: np.ndarray) -> np.ndarray:
+    """Per pixel, the length of the run of equal labels along its row."""
+    change = np.ones(labels.shape, bool)
+    change[:, 1:] = labels[:, 1:] != labels[:, :-1]  # column 0 starts a run: rows never join
+    ids = np.cumsum(change.ravel()) - 1
+    return np.bincount(ids)[ids].reshape(labels.shape)
+
+
+def apparent_width_px(labels: np.ndarray) -> np.ndarray:
+    """Per pixel, how many camera pixels across the labelled region through it is: the
+    shorter of its row run and its column run (a horizontal wire: its thickness, not its
+    span). From the segmentation mask, so occlusion and partial views count as seen."""
+    return np.minimum(_runs(labels), _runs(labels.T).T)
+
+
 class _Tally:
     """Running sums for one model: per class and per kind."""
 
@@ -158,25 +182,35 @@ def _score(tally: _Tally, est: np.ndarray, true: np.ndarray, labels: np.ndarray,
     prm = DegageParams()
     valid = true <= CAP_M
     kinds = {i: (o.kind, _class_of(o)) for i, o in enumerate(world.obstacles)}
+    wide = apparent_width_px(labels) >= WIDTH_SPLIT_PX
     for i in np.unique(labels[valid]):
         m = valid & (labels == i)
         kind, cls = kinds[int(i)] if i >= 0 else ("background", "background")
         tally.add(cls, est[m], true[m])
-        if i >= 0:
-            tally.add(f"kind:{kind}", est[m], true[m])
+        if i < 0:
+            continue
+        tally.add(f"kind:{kind}", est[m], true[m])
+        for width, part in (("wide", m & wide), ("narrow", m & ~wide)):
+            if part.any():
+                for key in (cls, f"kind:{kind}"):
+                    tally.add(f"{width}:{key}", est[part], true[part])
     band = band_rows(true.shape[0], prm)
     c_true = column_clearance(true, prm)
     c_est = column_clearance(metric_depth(est, prm), prm)
     band_labels, band_true = labels[band], true[band]
-    nearest = band_labels[np.argmin(band_true, axis=0), np.arange(true.shape[1])]
+    row = np.argmin(band_true, axis=0)
+    nearest = band_labels[row, np.arange(true.shape[1])]
+    nearest_wide = wide[band][row, np.arange(true.shape[1])]
     for j in np.flatnonzero(c_true <= RECALL_RANGE_M):
         i = int(nearest[j])
         if i < 0:
             continue
         kind, cls = kinds[i]
         hit = float(c_est[j] <= RANGE_RATIO * c_true[j])
+        width = "wide" if nearest_wide[j] else "narrow"
         for key in (cls, f"kind:{kind}"):
             tally.cols[key] += (1.0, hit)
+            tally.cols[f"{width}:{key}"] += (1.0, hit)
     free = c_true > RECALL_RANGE_M
     tally.cols["background"] += (
         float(free.sum()),
@@ -208,7 +242,8 @@ def bench_depth(
                     _score(tallies[label], metric_depth(est, DegageParams()), true, labels, world)
     out: dict[str, Any] = {"difficulties": list(difficulties), "seeds": list(seeds),
                            "frames": frames, "threads": threads, "cap_m": CAP_M,
-                           "recall_range_m": RECALL_RANGE_M, "models": {}}  # fmt: skip
+                           "recall_range_m": RECALL_RANGE_M, "width_split_px": WIDTH_SPLIT_PX,
+                           "models": {}}  # fmt: skip
     for label, tally in tallies.items():
         kinds = sorted(k for k in tally.px if k.startswith("kind:"))
         out["models"][label] = {
@@ -217,10 +252,14 @@ def bench_depth(
             "ms_per_frame": float(np.median(tally.ms[1:] or tally.ms)),
             "by_class": {c: tally.summary(c) for c in CLASSES},
             "by_kind": {k[5:]: tally.summary(k) for k in kinds},
+            "by_width": {w: {"by_class": {c: tally.summary(f"{w}:{c}") for c in CLASSES[:-1]},
+                             "by_kind": {k[5:]: tally.summary(f"{w}:{k}") for k in kinds}}
+                         for w in WIDTHS},  # fmt: skip
         }
     main = list(out["models"])[-1]  # the last listed: by convention the newest
     out["by_class"], out["by_kind"] = (out["models"][main]["by_class"],
                                        out["models"][main]["by_kind"])  # fmt: skip
+    out["by_width"] = out["models"][main]["by_width"]
     out["reported_model"] = main
     return out
 
@@ -261,7 +300,29 @@ def format_bench_depth(result: dict[str, Any]) -> str:
         "* background: false occupancy (free columns read nearer than "
         f"{result['recall_range_m'] / RANGE_RATIO:g} m)"
     )
-    return "\n".join(lines)
+    return "\n".join(lines + _width_table(result, labels, kinds))
+
+
+def _width_table(result: dict[str, Any], labels: list[str], kinds: list[str]) -> list[str]:
+    """The obstacle rows again, split by apparent width (wide / narrow), with the share
+    of each row's columns within the recall range that are narrow."""
+    split = result.get("width_split_px", WIDTH_SPLIT_PX)
+    lines = ["", f"by apparent width in the camera frame: wide >= {split:g} px, narrow < "
+             f"{split:g} px (cols: columns within {result['recall_range_m']:g} m)",
+             f"{'':24s}{'cols':>6s} " + "".join(f"| {lb:^26s}" for lb in labels)]  # fmt: skip
+    first = result["models"][labels[0]]["by_width"]
+    for name, section in [(c, "by_class") for c in CLASSES[:-1]] + [(k, "by_kind") for k in kinds]:
+        for width in WIDTHS:
+            cols = first[width][section].get(name, {}).get("columns", 0)
+            if not first[width][section].get(name, {}).get("pixels") and not cols:
+                continue
+            cells = []
+            for lb in labels:
+                e = result["models"][lb]["by_width"][width][section].get(name, {})
+                cells.append(f"| {_f(e.get('abs_rel')):>6s}  {_f(e.get('delta1')):>6s}  "
+                             f"{_f(e.get('occupancy_recall')):>6s}  ")  # fmt: skip
+            lines.append(f"{name + ' ' + width:24s}{cols:>6d} " + "".join(cells))
+    return lines
 
 
 def add_bench_depth_arguments(p: argparse.ArgumentParser, difficulties: Sequence[str]) -> None:
