@@ -5,6 +5,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pybullet as p
 import pytest
 
 from codrone.training import depth_corpus
@@ -50,6 +51,8 @@ def test_corpus_never_calls_the_novel_kinds_generators(monkeypatch):
     data = record_corpus_world(CORPUS_SEEDS[0], SMALL)
     assert data["rgb"].shape == (3, 96, 96, 3) and data["rgb"].dtype == np.uint8
     assert data["depth"].shape == (3, 48, 48) and float(data["depth"].min()) > 0.0
+    dense3 = CorpusConfig.broad3(frames_per_world=3, world_length_m=120)
+    assert record_corpus_world(CORPUS_SEEDS[1], dense3)["rgb"].shape == (3, 96, 96, 3)
 
 
 def _documented_seeds() -> set[int]:
@@ -168,7 +171,7 @@ def test_off_ground_marks_obstacles_never_the_flat_ground():
 
 def test_corpus_variety_2_is_denser_and_raises_boxes():
     with pytest.raises(ValueError, match="variety"):
-        CorpusConfig(variety=3)
+        CorpusConfig(variety=4)
     dense = CorpusConfig.dense()
     assert dense.variety == 2 and dense.min_shapes == 3 and dense.max_shapes == 12
 
@@ -208,3 +211,39 @@ def test_ci_sized_broad2_run_at_another_input_size_exports_a_matching_onnx(tmp_p
     assert np.allclose(a, onnx_b.estimate([frame])[0].values, rtol=1e-3)
     with pytest.raises(SystemExit, match="multiple"):
         main([*argv[:-3], "--input-size", "60", "--out", str(out)])
+    # broad3: fine-tuned from those weights, with the near and edge terms.
+    out3 = tmp_path / "b3.pt"
+    argv3 = ["--corpus", "broad3", "--corpus-offset", "200", "--corpus-worlds", "1",
+             "--frames-per-world", "2", "--epochs", "1", "--test-worlds", "1",
+             "--test-frames-per-world", "2", "--init", str(out), "--near-weight", "2",
+             "--grad-weight", "0.5", "--lr", "1e-3", "--threads", "1", "--out", str(out3),
+             "--no-progress"]  # fmt: skip
+    assert main(argv3) == 0
+    model3, meta3 = load_standin(out3)
+    assert model3.input_size == 64 and meta3["init"] == str(out)
+    assert meta3["corpus"] == "broad3" and meta3["train_seeds"] == [CORPUS_SEEDS[200]]
+    assert meta3["grad_weight"] == 0.5 and meta3["near_weight"] == 2.0
+
+
+def test_corpus_variety_3_adds_contrast_stripes_bent_thin_shapes_and_lattices():
+    from codrone.training.corpus_shapes import SHAPES_3, _luma, bent, contrast_pair, striped
+
+    assert SHAPES_3 == ("striped", "bent", "lattice")
+    rng = np.random.default_rng(5)
+    for _ in range(200):  # one dark and one light colour, whatever the first draw
+        a, b = contrast_pair(rng, random_colour)
+        assert abs(_luma(a) - _luma(b)) >= 0.45
+    stripes = [striped(rng, 0.0, 0.0, random_colour) for _ in range(100)]
+    assert min(len({q[4] for q in s}) for s in stripes) >= 2  # two colours, always
+    assert max(len(s) for s in stripes) >= 8  # many stripes or cells
+    bends = [bent(rng, 0.0, 0.0, random_colour) for _ in range(100)]
+    segs = [[q for q in s if q[0] == "cylinder"] for s in bends]
+    assert all(max(q[1][0] for q in s) <= 0.12 for s in segs)  # thin
+    assert all(q[2][2] >= 0.0 for s in bends for q in s)  # never below the ground
+    turned = 0  # consecutive segments that are not parallel: bent, not a straight bar
+    for s in segs:
+        axes = [np.array(p.getMatrixFromQuaternion(q[3])).reshape(3, 3)[:, 2] for q in s]
+        turned += any(abs(float(np.dot(u, v))) < 0.95 for u, v in zip(axes, axes[1:], strict=False))
+    assert turned > 60
+    drawn = [random_shape(rng, 0.0, 0.0, 3) for _ in range(300)]
+    assert len(drawn) == 300 and all(drawn)

@@ -38,6 +38,7 @@ import numpy as np
 import pybullet as p
 from tqdm import tqdm
 
+from codrone.training.corpus_shapes import DRAW_3, SHAPES_3
 from sitl_bridge.camera import PALETTE
 from sitl_bridge.frames import yaw_world_to_ned
 from sitl_bridge.sim import SimConfig, SimCore
@@ -46,8 +47,13 @@ from sitl_bridge.world import DIFFICULTIES, WorldSpec, generate_world
 CORPUS_SEEDS = tuple(range(60000, 61000))
 EVALUATION_SEED_CEILING = 10000  # every world seed flown or benched in the docs is below
 SHAPES = ("box", "cylinder", "bar", "panel", "sphere", "clutter")
-_SHAPE_WEIGHTS = {1: (0.22, 0.14, 0.2, 0.18, 0.1, 0.16), 2: (0.22, 0.16, 0.22, 0.16, 0.08, 0.16)}
-VARIETIES = (1, 2)
+_SHAPE_WEIGHTS = {
+    1: (0.22, 0.14, 0.2, 0.18, 0.1, 0.16),
+    2: (0.22, 0.16, 0.22, 0.16, 0.08, 0.16),
+    3: (0.12, 0.09, 0.12, 0.08, 0.05, 0.1, 0.22, 0.14, 0.08),  # SHAPES + SHAPES_3
+}
+VARIETIES = (1, 2, 3)
+OCCLUDER_SHARE = 0.3  # variety 3: shapes that get a second one nearer, on about the same ray
 
 
 @dataclass(frozen=True)
@@ -55,7 +61,8 @@ class CorpusConfig:
     """Frames per world, stored sizes (px), the pose draw (m, rad), the shapes per frame
     and the shape ``variety``: 1 is the first broad corpus (``standin_depth_broad``), 2
     adds raised boxes and thinner posts (``random_shape``) and denser frames
-    (:meth:`dense`)."""
+    (:meth:`dense`), 3 adds high-contrast stripes and checkers, bent thin shapes and
+    lattices (:mod:`codrone.training.corpus_shapes`) and occluding pairs (:meth:`broad3`)."""
 
     frames_per_world: int = 50
     rgb_size: int = 96
@@ -83,6 +90,11 @@ class CorpusConfig:
         """Variety 2 with 3-12 shapes in nine frames of ten: the frames of the first
         corpus often held one small far shape, a few pixels of supervision."""
         return cls(variety=2, min_shapes=3, max_shapes=12, empty_share=0.1, **kw)
+
+    @classmethod
+    def broad3(cls, **kw: int) -> CorpusConfig:
+        """Variety 3 at the density of :meth:`dense`."""
+        return cls(variety=3, min_shapes=3, max_shapes=12, empty_share=0.1, **kw)
 
 
 def corpus_world(seed: int, cfg: CorpusConfig) -> WorldSpec:
@@ -143,7 +155,10 @@ def random_shape(
 ) -> list[_Prim]:
     """One procedural shape standing at (or hanging over) world (x, y): its primitives
     (``variety`` as in :class:`CorpusConfig`; 1 draws exactly as the first corpus did)."""
-    kind = SHAPES[int(rng.choice(len(SHAPES), p=_SHAPE_WEIGHTS[variety]))]
+    kinds = SHAPES + SHAPES_3 if variety >= 3 else SHAPES
+    kind = kinds[int(rng.choice(len(kinds), p=_SHAPE_WEIGHTS[variety]))]
+    if kind in DRAW_3:
+        return DRAW_3[kind](rng, x, y, random_colour)
     colour = random_colour(rng)
     yaw = float(rng.uniform(-math.pi, math.pi))
     banded = rng.random() < 0.33
@@ -282,7 +297,8 @@ def record_corpus_world(seed: int, cfg: CorpusConfig) -> dict[str, np.ndarray]:
     """``cfg.frames_per_world`` (rgb uint8, depth float16 m) pairs in corpus world ``seed``
     (seeded: the same seed gives the same frames)."""
     world = corpus_world(seed, cfg)
-    rng = np.random.default_rng([seed, 4242])
+    # Varieties 1 and 2 keep the stream their shipped weights were trained on.
+    rng = np.random.default_rng([seed, 4242] if cfg.variety < 3 else [seed, 4242, cfg.variety])
     rgbs: list[np.ndarray] = []
     depths: list[np.ndarray] = []
     with SimCore(world, SimConfig()) as sim:
@@ -305,7 +321,14 @@ def record_corpus_world(seed: int, cfg: CorpusConfig) -> dict[str, np.ndarray]:
                     across = float(np.clip(rng.normal(0.0, hw), -hw - 2.5, hw + 2.5))
                     ox = x + d * math.cos(heading) + across * math.sin(heading)
                     oy = y + d * math.sin(heading) - across * math.cos(heading)
-                    for prim in random_shape(rng, ox, oy, cfg.variety):
+                    shapes = random_shape(rng, ox, oy, cfg.variety)
+                    if cfg.variety >= 3 and rng.random() < OCCLUDER_SHARE:
+                        # Another shape nearer on about the same ray: occlusion, overlap.
+                        k = float(rng.uniform(0.35, 0.85))
+                        jx, jy = rng.normal(0.0, 0.4, 2)
+                        shapes += random_shape(rng, x + k * (ox - x) + float(jx),
+                                               y + k * (oy - y) + float(jy), cfg.variety)
+                    for prim in shapes:
                         # Never around the lens: the camera would see a shape's inside.
                         if math.dist(prim[2], (x, y, alt)) > _radius(prim) + 0.4:
                             bodies.append(_add_body(cid, prim))

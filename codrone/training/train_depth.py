@@ -3,7 +3,10 @@
 Loss: L1 on log depth, with the rows at flight altitude (what DEGAGE reads) weighted
 ``band_weight`` times and the pixels that stand off the ground plane (:func:`off_ground`:
 obstacles, verges, the cliff) ``obstacle_weight`` times: without it the few obstacle
-pixels lose to the many road and sky ones and the network learns the empty road.
+pixels lose to the many road and sky ones and the network learns the empty road. Those
+within ``near_m`` weigh ``near_weight`` times more again (what CAA acts on), and
+``grad_weight`` adds an L1 term on the log depth's horizontal and vertical differences,
+so an edge the target has is paid for where it is, not smoothed over.
 Augmentation: horizontal flip (image and depth) and a ±15 %
 brightness / contrast jitter. Adam with a cosine-decayed learning rate. Held-out metrics
 (:func:`depth_metrics`) at the camera's 200×200 on worlds never trained on.
@@ -19,13 +22,20 @@ and the broad-corpus stand-in (``--corpus broad``: codrone.training.depth_corpus
         --frames-per-world 50 --epochs 3 --cache out/depth_broad/corpus.npz \\
         --out out/depth_broad/standin_depth.pt
 
-and its successor (the corpus's variety 2, 160 px input, five levels, off-ground pixels
-weighted 5×; edge/weights/README.md has the whole command)::
+its successor (the corpus's variety 2, 160 px input, five levels, off-ground pixels
+weighted 5×; edge/weights/README.md has the whole commands, this and the next)::
 
     .venv/bin/python -m codrone.training.train_depth --corpus broad2 --corpus-worlds 200 \\
         --frames-per-world 50 --input-size 160 --widths 16,32,48,64,96 \\
         --obstacle-weight 5 --epochs 3 --cache out/depth_broad2/corpus.npz \\
         --out out/depth_broad2/standin_depth.pt
+
+and the third (variety 3, fine-tuned from the second with the near and edge terms)::
+
+    .venv/bin/python -m codrone.training.train_depth --corpus broad3 --corpus-offset 200 \
+        --corpus-worlds 160 --frames-per-world 50 --init edge/weights/standin_depth_broad2.pt \
+        --obstacle-weight 5 --near-weight 2 --grad-weight 0.5 --lr 1e-3 --epochs 3 \
+        --cache out/depth_broad3/corpus.npz --out out/depth_broad3/standin_depth.pt
 """
 
 from __future__ import annotations
@@ -53,10 +63,12 @@ from edge.depth.standin import (
     INPUT_SIZE,
     StandinDepthBackend,
     StandinDepthNet,
+    load_standin,
     save_standin,
 )
 from navcore.degage import DegageParams, degage
 
+CORPORA = {"broad": CorpusConfig, "broad2": CorpusConfig.dense, "broad3": CorpusConfig.broad3}
 METRIC_CAP_M = 50.0  # pixels farther than this (sky, horizon) are left out of the metrics
 
 
@@ -90,15 +102,26 @@ def train(
     widths: tuple[int, ...] = (16, 32, 48, 64),
     seed: int = 0,
     progress: bool = True,
+    near_weight: float = 1.0,
+    near_m: float = 12.0,
+    grad_weight: float = 0.0,
+    init: StandinDepthNet | None = None,
 ) -> tuple[StandinDepthNet, dict[str, list[float]]]:
     """Fit a StandinDepthNet on ``data`` (rgb (N,S,S,3) uint8, depth (N,S/2,S/2) m; S the
-    network's input size). ``obstacle_weight`` 1 is the first stand-ins' plain loss."""
+    network's input size), from ``init``'s weights when given. ``obstacle_weight``,
+    ``near_weight`` 1 and ``grad_weight`` 0 are the first stand-ins' plain loss."""
     size = int(data["rgb"].shape[1])
     if data["depth"].shape[1:] != (size // 2, size // 2):
         raise ValueError(f"depth {data['depth'].shape[1:]} is not half the rgb's {size} px")
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    model = StandinDepthNet(widths, size).to(memory_format=torch.channels_last)
+    model = StandinDepthNet(widths, size)
+    if init is not None:
+        if (init.widths, init.input_size) != (tuple(widths), size):
+            raise ValueError(f"init is {init.widths} at {init.input_size} px, "
+                             f"not {tuple(widths)} at {size} px")  # fmt: skip
+        model.load_state_dict(init.state_dict())
+    model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     n = len(data["rgb"])
     steps = epochs * math.ceil(n / batch_size)
@@ -122,8 +145,8 @@ def train(
             gain = 1.0 + 0.3 * (torch.rand(len(idx), 1, 1, 1, generator=gen) - 0.5)
             bias = 0.15 * (torch.rand(len(idx), 1, 1, 1, generator=gen) - 0.5)
             x = (x * gain + bias).clamp_(0.0, 1.0).contiguous(memory_format=torch.channels_last)
-            pix = weights * (1.0 + (obstacle_weight - 1.0) * off_ground(y.exp()))
-            loss = ((model(x)[:, 0] - y).abs() * pix).sum() / pix.sum()
+            loss = _loss(model(x)[:, 0], y, weights, obstacle_weight, near_weight, near_m,
+                         grad_weight)  # fmt: skip
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -136,6 +159,22 @@ def train(
     bar.close()
     model.eval()
     return model, history
+
+
+def _loss(pred: torch.Tensor, y: torch.Tensor, weights: torch.Tensor, obstacle_weight: float,
+          near_weight: float, near_m: float, grad_weight: float) -> torch.Tensor:  # fmt: skip
+    """Weighted L1 on ln depth, plus ``grad_weight`` × L1 on its neighbour differences."""
+    depth = y.exp()
+    lifted = off_ground(depth)
+    pix = weights * (1.0 + (obstacle_weight - 1.0) * lifted)
+    if near_weight != 1.0:
+        pix = pix * (1.0 + (near_weight - 1.0) * (lifted & (depth <= near_m)))
+    loss = ((pred - y).abs() * pix).sum() / pix.sum()
+    if grad_weight > 0.0:
+        err = pred - y  # differences of the error: zero where the edges agree
+        loss = loss + grad_weight * ((err[:, :, 1:] - err[:, :, :-1]).abs().mean()
+                                     + (err[:, 1:] - err[:, :-1]).abs().mean())  # fmt: skip
+    return loss
 
 
 def depth_metrics(
@@ -212,8 +251,12 @@ def plot_history(history: dict[str, list[float]], path: str | Path) -> Path:
 def _training_frames(
     args: argparse.Namespace, progress: bool
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    if args.corpus in ("broad", "broad2"):
-        seeds = list(CORPUS_SEEDS[: args.corpus_worlds])
+    if args.corpus in CORPORA:
+        first = args.corpus_offset
+        seeds = list(CORPUS_SEEDS[first : first + args.corpus_worlds])
+        if len(seeds) < args.corpus_worlds:
+            raise SystemExit(f"--corpus-offset {first} + --corpus-worlds {args.corpus_worlds} "
+                             f"is past the corpus's {len(CORPUS_SEEDS)} worlds")  # fmt: skip
         meta: dict[str, Any] = {"corpus": args.corpus, "train_seeds": seeds}
     else:
         seeds = list(TRAIN_SEEDS[: args.train_worlds])
@@ -227,8 +270,8 @@ def _training_frames(
             raise SystemExit(f"--cache {cache}: frames are {data['rgb'].shape[1]} px, "
                              f"--input-size is {size}")  # fmt: skip
         return data, meta
-    if args.corpus in ("broad", "broad2"):
-        make = CorpusConfig.dense if args.corpus == "broad2" else CorpusConfig
+    if args.corpus in CORPORA:
+        make = CORPORA[args.corpus]
         cfg_b = make(frames_per_world=args.frames_per_world, rgb_size=size, depth_size=size // 2)
         data = record_corpus(seeds, cfg_b, progress)
     else:
@@ -248,11 +291,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--train-worlds", type=int, default=len(TRAIN_SEEDS))
     ap.add_argument("--test-worlds", type=int, default=len(TEST_SEEDS))
     ap.add_argument("--test-frames-per-world", type=int, default=30)
-    ap.add_argument("--corpus", choices=("levels", "broad", "broad2"), default="levels",
+    ap.add_argument("--corpus", choices=("levels", *CORPORA), default="levels",
                     help="levels: the level worlds' frames (the first stand-in); broad: the "
                     "domain-randomised corpus of codrone.training.depth_corpus; broad2: its "
-                    "variety 2, denser (CorpusConfig.dense)")  # fmt: skip
+                    "variety 2, denser (CorpusConfig.dense); broad3: variety 3 "
+                    "(CorpusConfig.broad3)")  # fmt: skip
     ap.add_argument("--corpus-worlds", type=int, default=100, help="broad corpus: worlds")
+    ap.add_argument("--corpus-offset", type=int, default=0,
+                    help="broad corpus: skip this many of its worlds first")
+    ap.add_argument("--init", default=None,
+                    help="start from this stand-in's .pt (its widths and input size)")
+    ap.add_argument("--lr", type=float, default=2e-3, help="peak learning rate")
+    ap.add_argument("--near-weight", type=float, default=1.0,
+                    help="extra loss weight of off-ground pixels within --near-m")
+    ap.add_argument("--near-m", type=float, default=12.0)
+    ap.add_argument("--grad-weight", type=float, default=0.0,
+                    help="weight of the L1 term on log-depth differences (0: none)")
     ap.add_argument("--cache", default=None, help="training frames .npz (reused when present)")
     ap.add_argument("--input-size", type=int, default=INPUT_SIZE,
                     help="network input (px, square; the output is half of it)")
@@ -266,6 +320,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plot", default=None, help="loss plot PNG (default: beside --out)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    init = None
+    if args.init:  # its architecture wins; say so if the flags asked for another
+        init, _ = load_standin(args.init)
+        args.widths = ",".join(str(w) for w in init.widths)
+        args.input_size = init.input_size
     try:
         widths = tuple(int(w) for w in args.widths.split(","))
         StandinDepthNet(widths, args.input_size)
@@ -273,6 +332,10 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--widths / --input-size: {exc}") from exc
     if min(widths) < 1 or args.obstacle_weight <= 0 or args.epochs < 1:
         raise SystemExit("--widths must be positive, --obstacle-weight > 0, --epochs >= 1")
+    if args.near_weight <= 0 or args.near_m <= 0 or args.grad_weight < 0 or args.lr <= 0:
+        raise SystemExit("need --near-weight > 0, --near-m > 0, --grad-weight >= 0, --lr > 0")
+    if args.corpus_offset < 0 or args.corpus_worlds < 1:
+        raise SystemExit("need --corpus-offset >= 0 and --corpus-worlds >= 1")
     torch.set_num_threads(args.threads)
     progress = not args.no_progress
     t0 = time.time()
@@ -281,13 +344,17 @@ def main(argv: list[str] | None = None) -> int:
                          DepthDatasetConfig(frames_per_world=args.test_frames_per_world,
                                             rgb_size=0, depth_size=0), progress)  # fmt: skip
     t_data = time.time() - t0
-    model, history = train(data, epochs=args.epochs, obstacle_weight=args.obstacle_weight,
-                           widths=widths, progress=progress)  # fmt: skip
+    model, history = train(data, epochs=args.epochs, lr=args.lr,
+                           obstacle_weight=args.obstacle_weight, widths=widths,
+                           progress=progress, near_weight=args.near_weight, near_m=args.near_m,
+                           grad_weight=args.grad_weight, init=init)  # fmt: skip
     out = Path(args.out)
     meta = {"description": DESCRIPTION, **train_meta,
             "test_seeds": list(TEST_SEEDS[: args.test_worlds]), "train_frames": len(data["rgb"]),
             "epochs": args.epochs, "input_size": args.input_size, "widths": list(widths),
-            "obstacle_weight": args.obstacle_weight,
+            "obstacle_weight": args.obstacle_weight, "near_weight": args.near_weight,
+            "near_m": args.near_m, "grad_weight": args.grad_weight, "lr": args.lr,
+            "init": args.init,
             "final_epoch_loss": history["epoch_loss"][-1]}  # fmt: skip
     save_standin(model, out, meta)
     result = evaluate(StandinDepthBackend(out), test)
