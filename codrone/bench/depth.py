@@ -62,6 +62,8 @@ DEFAULT_MODELS = (  # oldest first; the JSON's top-level figures are the last on
     "broad-onnx=standin:edge/weights/standin_depth_broad.onnx",
     "broad2-onnx=standin:edge/weights/standin_depth_broad2.onnx",
     "broad2=standin:edge/weights/standin_depth_broad2.pt",
+    "broad3-onnx=standin:edge/weights/standin_depth_broad3.onnx",
+    "broad3=standin:edge/weights/standin_depth_broad3.pt",
 )
 
 
