@@ -3,9 +3,9 @@
 What a foundation model's training images hold and the first two corpus varieties lack,
 each on generic geometry of random size, pose and colour:
 
-- ``striped``: a box, board or post painted in 4-24 stripes, or a board in a checker of
-  cells, the two colours of any hue but far apart in brightness (one dark, one light), at
-  any period; boards stand on the ground, lean, or are raised on legs;
+- ``striped``: a box, board or post painted in 4-24 stripes (a post 4-16), or a board in
+  a checker of cells, the two colours of any hue but far apart in brightness (one dark,
+  one light), at any period; boards stand on the ground, lean, or are raised on legs;
 - ``bent``: an irregular polyline of thin segments (1.5-12 cm, tapering) that wanders in
   any direction, from the ground or hanging in the air, sometimes forking;
 - ``lattice``: a fence of thin uprights and rails with the background showing through.

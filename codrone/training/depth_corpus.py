@@ -15,6 +15,9 @@ colour, banding and orientation:
 - ``sphere``: on the ground or in the air;
 - ``clutter``: heaps of small primitives.
 
+Variety 3 adds high-contrast stripes and checkers, bent thin shapes and lattices
+(:mod:`codrone.training.corpus_shapes`) and nearer shapes occluding farther ones.
+
 Colours are uniform in hue, greys, or (a quarter of them) close to the asphalt and the
 other ground colours, so "looks like the road" is not "is the road"; a third of the shapes
 are banded in two colours. Lighting varies by a per-frame gain, gamma and colour cast.
