@@ -109,7 +109,7 @@ def test_shipped_policies_load(name):
     m = make_scheduler(name)
     assert m.nav_colour == ("rgb" if name == "adadrone" else "gray")
     assert m.inputs == (8 if name == "a2c" else 4)
-    assert m.flops() < 2e4
+    assert m.flops() <= 1e4  # Table II: the scheduler stays within 10^4 FLOPs a decision
 
 
 def test_a2c_paper_reads_four_inputs_and_a2c_eight(tmp_path):
