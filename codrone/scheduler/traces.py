@@ -95,3 +95,36 @@ def plot_traces(folder: Path, png: Path) -> Path:
     fig.savefig(png, dpi=100)
     plt.close(fig)
     return png
+
+
+def hsdpa_split(root: str | Path | None = None) -> dict[str, list[str]]:
+    """The shared HSDPA traces other than the four ``bw`` ones' sources, split for the
+    scheduler: sorted by name, every other one for training (``train``), the rest held out
+    (``heldout``) so that a trained actor can be checked on links it never trained on.
+    Names as :func:`companion.link_shaper.resolve_trace` reads them (``hsdpa:NAME``).
+    Raises FileNotFoundError naming the folder when it holds no trace."""
+    from companion.link_shaper import default_trace_dir
+
+    folder = Path(root) if root is not None else default_trace_dir()
+    manifest = json.loads((packaged_trace_dir() / "manifest.json").read_text())
+    picked = {t["file"] for t in manifest["traces"].values()}
+    names = sorted(p.name for p in folder.iterdir() if p.is_file()) if folder.is_dir() else []
+    names = [n for n in names if not n.startswith(("LICENSE", "README")) and n not in picked]
+    if not names:
+        raise FileNotFoundError(f"no HSDPA trace in {folder} (../shared/traces/hsdpa)")
+    return {"train": [f"hsdpa:{n}" for n in names[0::2]],
+            "heldout": [f"hsdpa:{n}" for n in names[1::2]]}  # fmt: skip
+
+
+def expand_trace_names(names: list[str], root: str | Path | None = None) -> list[str]:
+    """``hsdpa-train`` / ``hsdpa-heldout`` → that half of :func:`hsdpa_split`; any other
+    name as given (``bw1`` … ``bw4``, ``hsdpa:NAME``, a file), duplicates dropped."""
+    out: list[str] = []
+    split = None
+    for name in names:
+        if name in ("hsdpa-train", "hsdpa-heldout"):
+            split = split or hsdpa_split(root)
+            out += split[name.removeprefix("hsdpa-")]
+        else:
+            out.append(name)
+    return list(dict.fromkeys(out))

@@ -22,6 +22,14 @@ import numpy as np
 
 from navcore.scheduler import STATE_SIZES, load_mlp, mlp_flops, save_mlp
 
+DEFAULT_TRACES = ("bw1", "bw2", "bw3", "bw4")
+
+
+def _expand(traces: tuple[str, ...]) -> list[str]:
+    from codrone.scheduler.traces import expand_trace_names
+
+    return expand_trace_names(list(traces))
+
 NET_ARCH = [64, 64]
 # 8 inputs at 64 wide would be 10 368 FLOPs, over Table II's 1 × 10⁴: 60 wide is 9 240.
 NET_ARCHS = {"paper": NET_ARCH, "extended": [60, 60]}
@@ -94,12 +102,15 @@ def train_scheduler(
     nav_runtime: str = "torch",
     depth_model: str = "standin",
     caa: str = "paper",
+    traces: tuple[str, ...] = DEFAULT_TRACES,
 ) -> dict[str, Any]:
     """Train, export, plot; returns a summary (also written beside ``out`` as JSON).
     ``nav_runtime``: what NavNet runs on in the training flights (onnx: the shipped
     export the evaluator flies, ~4-7x cheaper a decision; codrone.sim.navnet_runtime);
     ``depth_model``: the depth network of depth-assisted decisions (edge.depth.registry);
-    ``caa``: the CAA of the training flights (paper or steer)."""
+    ``caa``: the CAA of the training flights (paper or steer); ``traces``: the links,
+    one drawn per episode (``hsdpa-train``: the shared traces held for training,
+    codrone.scheduler.traces.hsdpa_split)."""
     import torch
     from stable_baselines3 import A2C
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
@@ -108,7 +119,8 @@ def train_scheduler(
     torch.manual_seed(seed)
     kwargs = {"family": family, "reward": reward, "episode_s": episode_s, "state": state,
               "difficulty": tuple(difficulties), "speed_m_s": tuple(speeds),
-              "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa}  # fmt: skip
+              "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa,
+              "traces": tuple(_expand(traces))}  # fmt: skip
     thunks = [_make_env(i, seed, kwargs) for i in range(envs)]
     venv = (SubprocVecEnv(thunks, start_method="forkserver") if vec == "subproc"
             else DummyVecEnv(thunks))  # fmt: skip
@@ -143,10 +155,13 @@ def train_scheduler(
                f"--speed {' '.join(f'{v:g}' for v in speeds)}"
                + (f" --nav-runtime {nav_runtime}" if nav_runtime != "torch" else "")
                + (f" --depth-model {depth_model}" if depth_model != "standin" else "")
-               + (f" --caa {caa}" if caa != "paper" else ""))  # fmt: skip
+               + (f" --caa {caa}" if caa != "paper" else "")
+               + (f" --trace {' '.join(traces)}" if tuple(traces) != DEFAULT_TRACES
+                  else ""))  # fmt: skip
     meta = {"name": name, "action_set": family, "state": state, "reward": reward, "steps": steps,
             "difficulties": list(difficulties), "speeds": list(speeds),
-            "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa, "seed": seed,
+            "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa,
+            "traces": list(traces), "seed": seed,
             "episode_s": episode_s, "novelty_stats": _novelty_stats(state, family),
             "command": command}  # fmt: skip
     path = export_actor(model, out, meta)
@@ -231,6 +246,9 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
                    help="depth network of depth-assisted decisions: standin or standin:FILE")
     p.add_argument("--caa", choices=("paper", "steer"), default="paper",
                    help="the CAA of the training flights (the one the actor will fly with)")
+    p.add_argument("--trace", nargs="+", default=list(DEFAULT_TRACES),
+                   help="links, one drawn per episode: bw1..bw4, hsdpa:NAME, a file, or "
+                        "hsdpa-train (the shared HSDPA traces held for training)")  # fmt: skip
     p.add_argument("--out", default=None, help="weights (.npz; default out/scheduler/)")
     p.add_argument("--plot", default=None, help="learning-curve PNG (default beside --out)")
 
@@ -246,7 +264,7 @@ def run_train_scheduler_cli(args: argparse.Namespace) -> int:
                         args.episode_s, out, args.plot, state=args.state,
                         difficulties=tuple(args.difficulty), speeds=tuple(args.speed),
                         nav_runtime=args.nav_runtime, depth_model=args.depth_model,
-                        caa=args.caa)  # fmt: skip
+                        caa=args.caa, traces=tuple(args.trace))  # fmt: skip
     ends: dict[str, int] = {}
     for c in s["curve"]:
         ends[c["end"]] = ends.get(c["end"], 0) + 1
