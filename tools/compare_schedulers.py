@@ -10,13 +10,20 @@ A ``NAME=FILE`` argument loads ``FILE`` (any `codrone train scheduler` export); 
 is :func:`navcore.scheduler.make_scheduler`'s. Flights are seeded by the world seed; NavNet
 runs on onnxruntime (the novelty input from the same pass), one thread a process;
 ``--depth-model`` and ``--caa`` as in `codrone eval flights`; ``--workers`` processes.
-Besides the pooled row, a per-cell table (world, speed, trace) of mean distance.
+Besides the pooled row, a per-cell table (world, speed, trace) of mean distance, each
+learned scheduler's ratio to the best fixed one there, and the mean e2e latency per trace.
+
+``--json FILE`` also keeps ``FILE.partial.jsonl``, a row appended as each flight lands: a
+run that is cut off loses no flight, and the same command run again flies only the
+missing ones (rows from a different ``--time-limit``, ``--caa`` or ``--depth-model`` are
+refused, not mixed in).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -67,8 +74,57 @@ def _near_novel(rows: list[dict]) -> str:
     return f"{a:.2f} / {b:.2f} ({ratio}, {near[1]} near)"
 
 
+#: The fixed (rule) schedulers: a learned one is judged against the best of these per cell.
+FIXED = ("onboard", "local", "offload", "offload-nodepth", "threshold")
+
+
 def _fly_row(job: tuple) -> dict:
-    return fly(*job)
+    row = fly(*job)
+    row.update(time_limit=job[5], depth_model=job[6], caa=job[7])
+    return row
+
+
+def _key(row: dict) -> tuple:
+    return (row["scheduler"], row["seed"], row["difficulty"], float(row["speed"]), row["trace"])
+
+
+def load_partial(path: Path, time_limit: float, depth_model: str, caa: str) -> list[dict]:
+    """Rows already flown into ``path`` (one JSON object a line); raises ValueError when a
+    row was flown under other settings, or a line is not a row."""
+    rows: list[dict] = []
+    if not path.is_file():
+        return rows
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            _key(row)
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise ValueError(f"{path}:{n}: not a flight row ({exc})") from exc
+        theirs = (row.get("time_limit"), row.get("depth_model"), row.get("caa"))
+        if theirs != (time_limit, depth_model, caa):
+            ours = (time_limit, depth_model, caa)
+            raise ValueError(f"{path}:{n}: flown with (time limit, depth model, CAA) "
+                             f"{theirs}, not {ours}: use another --json")  # fmt: skip
+        rows.append(row)
+    return rows
+
+
+def cell_ratios(rows: list[dict], learned: list[str]) -> dict[tuple, dict[str, float]]:
+    """Per (world, speed, trace): each learned scheduler's mean distance over the best
+    fixed scheduler's mean there (FIXED names flown in ``rows``)."""
+    out: dict[tuple, dict[str, float]] = {}
+    for cell in sorted({(r["difficulty"], r["speed"], r["trace"]) for r in rows}):
+        here = [r for r in rows if (r["difficulty"], r["speed"], r["trace"]) == cell]
+        fixed = [float(np.mean([r["distance_m"] for r in here if r["scheduler"] == f]))
+                 for f in FIXED if any(r["scheduler"] == f for r in here)]  # fmt: skip
+        if not fixed or max(fixed) <= 0:
+            continue
+        mean = {n: float(np.mean([r["distance_m"] for r in here if r["scheduler"] == n]))
+                for n in learned if any(r["scheduler"] == n for r in here)}  # fmt: skip
+        out[cell] = {n: m / max(fixed) for n, m in mean.items()}
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -87,13 +143,36 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(s, seed, d, v, tr, args.time_limit, args.depth_model, args.caa)
             for s in args.schedulers for seed in parse_seeds(args.seeds)
             for d in args.difficulty for v in args.speed for tr in args.trace]  # fmt: skip
-    if args.workers > 1:
+    partial = args.json.with_suffix(".partial.jsonl") if args.json else None
+    try:
+        rows = load_partial(partial, args.time_limit, args.depth_model, args.caa) if partial else []
+    except ValueError as exc:
+        print(f"compare_schedulers: {exc}", file=sys.stderr)
+        return 2
+    job_key = {j: (j[0].partition("=")[0], j[1], j[2], float(j[3]), j[4]) for j in jobs}
+    rows = [r for r in rows if _key(r) in set(job_key.values())]
+    done = {_key(r) for r in rows}
+    todo = [j for j in jobs if job_key[j] not in done]
+    if done:
+        print(f"{len(done)} flights already in {partial}; flying {len(todo)}", flush=True)
+    from tqdm import tqdm
+
+    def land(row: dict) -> None:
+        rows.append(row)
+        if partial:
+            partial.parent.mkdir(parents=True, exist_ok=True)
+            with partial.open("a") as fh:
+                fh.write(json.dumps(row) + "\n")
+
+    if args.workers > 1 and todo:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(args.workers) as pool:
-            rows = list(pool.map(_fly_row, jobs))
+            for row in tqdm(pool.map(_fly_row, todo), total=len(todo), unit="flight"):
+                land(row)
     else:
-        rows = [_fly_row(j) for j in jobs]
+        for job in tqdm(todo, unit="flight"):
+            land(_fly_row(job))
     print("| scheduler | flights | mean m | min m | max m | e2e mean / min ms | depth share "
           "| depth share near novel / elsewhere | ends |")  # fmt: skip
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -119,6 +198,27 @@ def main(argv: list[str] | None = None) -> int:
                           and (r["difficulty"], r["speed"], r["trace"]) == (d, v, tr)])
                  for n in names]  # fmt: skip
         print(f"| {d} | {v:g} | {tr} | " + " | ".join(f"{m:.1f}" for m in means) + " |")
+    learned = [n for n in names if n not in FIXED]
+    ratios = cell_ratios(rows, learned)
+    if ratios and learned:
+        print()
+        print("Mean distance over the best fixed scheduler's in the cell:")
+        print("| world | V m/s | trace | " + " | ".join(learned) + " |")
+        print("|" + " --- |" * (3 + len(learned)))
+        for (d, v, tr), by in ratios.items():
+            print(f"| {d} | {v:g} | {tr} | "
+                  + " | ".join(f"{by[n]:.2f}" if n in by else "–" for n in learned) + " |")
+        print("| least | | | " + " | ".join(
+            f"{min(r[n] for r in ratios.values() if n in r):.2f}" for n in learned) + " |")
+    print()
+    print("Mean e2e latency (ms, mean of the flights' means) per trace:")
+    traces = sorted({r["trace"] for r in rows})
+    print("| scheduler | " + " | ".join(traces) + " |")
+    print("|" + " --- |" * (1 + len(traces)))
+    for n in names:
+        cells_ms = [[r["e2e_mean_ms"] for r in rows if r["scheduler"] == n and r["trace"] == t
+                     and r["e2e_mean_ms"] is not None] for t in traces]  # fmt: skip
+        print(f"| {n} | " + " | ".join(f"{np.mean(c):.0f}" if c else "–" for c in cells_ms) + " |")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1) + "\n")
