@@ -42,6 +42,23 @@ SPEED_REF_M_S = 3.0  # the speed command reads 2 v / 3 m/s - 1: stopped → -1, 
 STATE_SIZES = {"paper": 4, "extended": 8}
 STATE_NAMES = ("theta", "p", "ap", "w", "novelty", "depth_risk", "depth_age", "speed")
 WEIGHTS_FORMAT = "codrone-scheduler-mlp/1"
+#: Inputs an ablated actor is trained and flown without (``held`` in its meta): each named
+#: one is held at 0, mid-range, so the actor cannot read it. "depth" names both depth inputs.
+HOLD_GROUPS = {"novelty": ("novelty",), "depth": ("depth_risk", "depth_age"),
+               "speed": ("speed",)}  # fmt: skip
+
+
+def held_indices(held: list[str] | tuple[str, ...], inputs: int) -> tuple[int, ...]:
+    """``held`` (STATE_NAMES or HOLD_GROUPS names) → indices into the first ``inputs``
+    features; ValueError for a name that is neither or an input the state does not have."""
+    out: list[int] = []
+    for name in held:
+        for one in HOLD_GROUPS.get(name, (name,)):
+            if one not in STATE_NAMES[:inputs]:
+                raise ValueError(f"cannot hold {one!r}: the state's inputs are "
+                                 f"{STATE_NAMES[:inputs]}")  # fmt: skip
+            out.append(STATE_NAMES.index(one))
+    return tuple(sorted(set(out)))
 
 
 @dataclass(frozen=True)
@@ -227,12 +244,16 @@ class MlpScheduler:
         self.layers, self.meta = load_mlp(self.path)
         self.state = str(self.meta.get("state", "paper"))
         self.inputs = STATE_SIZES[self.state]
+        self.held = held_indices(self.meta.get("held", []), self.inputs)
         self.actions = ACTION_SETS[self.meta["action_set"]]
         self.nav_colour = "rgb" if self.meta["action_set"] == "adadrone" else "gray"
         self.name = name or str(self.meta.get("name", self.path.stem))
 
     def logits(self, x: np.ndarray) -> np.ndarray:
         h = np.asarray(x, np.float32)[..., : self.inputs]  # the paper's actor reads 4
+        if self.held:  # an ablated actor: what it was trained without reads 0
+            h = h.copy()
+            h[..., self.held] = 0.0
         for i, (w, b) in enumerate(self.layers):
             h = h @ w + b
             if i < len(self.layers) - 1:
@@ -297,6 +318,13 @@ def load_mlp(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[str,
     state = meta.get("state", "paper")  # weights from before the extended state are "paper"
     if state not in STATE_SIZES:
         raise ValueError(f"{path}: state must be one of {sorted(STATE_SIZES)}, got {state!r}")
+    held = meta.get("held", [])
+    if not isinstance(held, list) or not all(isinstance(h, str) for h in held):
+        raise ValueError(f"{path}: meta held must be a list of input names, got {held!r}")
+    try:
+        held_indices(held, STATE_SIZES[state])
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
     layers, width = [], STATE_SIZES[state]
     for i in range(n):
         w, b = arrays[f"w{i}"], arrays[f"b{i}"]

@@ -128,6 +128,35 @@ def test_a2c_paper_reads_four_inputs_and_a2c_eight(tmp_path):
         MlpScheduler(mislabelled)  # 8 inputs but the paper's state
 
 
+def test_an_ablated_actor_cannot_read_the_inputs_it_was_trained_without(tmp_path):
+    rng = np.random.default_rng(4)
+    layers = _layers(rng, [8, 16, 8])
+    meta = {"action_set": "codrone", "state": "extended"}
+    ablated = save_mlp(tmp_path / "a.npz", layers, {**meta, "held": ["depth"]})
+    full = save_mlp(tmp_path / "f.npz", layers, meta)
+    x = rng.uniform(-1, 1, 8).astype(np.float32)
+    y = x.copy()
+    y[5:7] = -x[5:7]  # depth risk and age
+    ma, mf = MlpScheduler(ablated), MlpScheduler(full)
+    assert ma.held == (5, 6)
+    np.testing.assert_array_equal(ma.logits(x), ma.logits(y))
+    assert not np.allclose(mf.logits(x), mf.logits(y))
+    z = x.copy()
+    z[7] = -x[7]  # what it was not trained without still counts
+    assert not np.allclose(ma.logits(x), ma.logits(z))
+    x_before = x.copy()
+    ma.logits(x)
+    np.testing.assert_array_equal(x, x_before)  # the caller's state is not written to
+    for bad in (["novelty", 3], "depth", ["wind"]):
+        f = save_mlp(tmp_path / "bad.npz", layers, {**meta, "held": bad})
+        with pytest.raises(ValueError, match="held|cannot hold"):
+            MlpScheduler(f)
+    paper = save_mlp(tmp_path / "p.npz", _layers(rng, [4, 16, 8]),
+                     {"action_set": "codrone", "held": ["novelty"]})  # fmt: skip
+    with pytest.raises(ValueError, match="cannot hold 'novelty'"):
+        MlpScheduler(paper)  # the paper's state has no novelty input to hold
+
+
 def test_companion_rule_tracks_state_and_never_asks_onboard_depth():
     class Always:
         name, nav_colour = "always-onboard-depth", "gray"

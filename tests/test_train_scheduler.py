@@ -32,11 +32,13 @@ def test_the_extended_actor_trains_on_mixes_and_speeds_within_1e4_flops(tmp_path
     s = train_scheduler(steps=100, envs=1, seed=2, episode_s=3.0, out=out, progress=False,
                         vec="dummy", state="extended", difficulties=("mixed", "medium"),
                         speeds=(1.0, 3.0), nav_runtime="onnx", reward="safe-rate",
-                        caa="steer", traces=("bw1", "hsdpa-train"))  # fmt: skip
+                        caa="steer", traces=("bw1", "hsdpa-train"),
+                        held=("novelty",))  # fmt: skip
     assert s["name"] == "a2c" and s["export_agreement"] == 1.0
+    assert s["held"] == ["novelty"] and s["command"].endswith("--hold novelty")
     assert "--difficulty mixed medium --speed 1 3 --nav-runtime onnx --caa steer" in s["command"]
     assert "--reward safe-rate" in s["command"] and "--trace bw1 hsdpa-train" in s["command"]
     assert s["traces"] == ["bw1", "hsdpa-train"]
     assert s["nav_runtime"] == "onnx" and s["caa"] == "steer"
     m = MlpScheduler(out)
-    assert m.inputs == 8 and m.flops() <= 1e4
+    assert m.inputs == 8 and m.flops() <= 1e4 and m.held == (4,)

@@ -45,7 +45,7 @@ from codrone.sim.latency_files import make_latency
 from codrone.sim.pipeline import Pipeline
 from navcore.caa import ControlParams
 from navcore.qon import clear_at_speed
-from navcore.scheduler import ACTION_SETS, STATE_SIZES
+from navcore.scheduler import ACTION_SETS, STATE_SIZES, held_indices
 from navcore.steer import check_mode
 from sitl_bridge.world import generate_world
 
@@ -76,11 +76,13 @@ class SchedulerEnv(gym.Env):
         nav_runtime: str = "torch",
         depth_model: str = "standin",
         caa: str = "paper",
+        held: tuple[str, ...] = (),
     ) -> None:
         if family not in ACTION_SETS or reward not in REWARDS or state not in STATE_SIZES:
             raise ValueError(f"family in {sorted(ACTION_SETS)}, reward in {REWARDS}, "
                              f"state in {sorted(STATE_SIZES)}")  # fmt: skip
         self.state, self.n_inputs = state, STATE_SIZES[state]
+        self.held = held_indices(held, self.n_inputs)  # an ablation's inputs, read as 0
         self.caa = check_mode(caa)
         self.family, self.actions = family, ACTION_SETS[family]
         self.seeds, self.traces = list(seeds), tuple(traces)
@@ -158,7 +160,9 @@ class SchedulerEnv(gym.Env):
 
     def _obs(self) -> np.ndarray:
         assert self.flight is not None
-        return self.flight.features()[: self.n_inputs]
+        x = self.flight.features()[: self.n_inputs]
+        x[list(self.held)] = 0.0
+        return x
 
     def close(self) -> None:
         if self.flight is not None:

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from navcore.scheduler import STATE_SIZES, load_mlp, mlp_flops, save_mlp
+from navcore.scheduler import HOLD_GROUPS, STATE_SIZES, held_indices, load_mlp, mlp_flops, save_mlp
 
 DEFAULT_TRACES = ("bw1", "bw2", "bw3", "bw4")
 
@@ -80,6 +80,7 @@ def export_agreement(model, path: str | Path, n: int = 512) -> float:
 
     mlp = MlpScheduler(path)
     xs = np.random.default_rng(0).uniform(-1, 1, (n, mlp.inputs)).astype(np.float32)
+    xs[:, list(mlp.held)] = 0.0  # as the environment fed them in training
     sb3, _ = model.predict(xs, deterministic=True)
     ours = np.array([int(np.argmax(mlp.logits(x))) for x in xs])
     return float(np.mean(ours == np.asarray(sb3)))
@@ -103,6 +104,7 @@ def train_scheduler(
     depth_model: str = "standin",
     caa: str = "paper",
     traces: tuple[str, ...] = DEFAULT_TRACES,
+    held: tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """Train, export, plot; returns a summary (also written beside ``out`` as JSON).
     ``nav_runtime``: what NavNet runs on in the training flights (onnx: the shipped
@@ -110,7 +112,8 @@ def train_scheduler(
     ``depth_model``: the depth network of depth-assisted decisions (edge.depth.registry);
     ``caa``: the CAA of the training flights (paper or steer); ``traces``: the links,
     one drawn per episode (``hsdpa-train``: the shared traces held for training,
-    codrone.scheduler.traces.hsdpa_split)."""
+    codrone.scheduler.traces.hsdpa_split); ``held``: inputs an ablation trains (and its
+    actor flies) without, held at 0 (navcore.scheduler.HOLD_GROUPS)."""
     import torch
     from stable_baselines3 import A2C
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
@@ -120,7 +123,7 @@ def train_scheduler(
     kwargs = {"family": family, "reward": reward, "episode_s": episode_s, "state": state,
               "difficulty": tuple(difficulties), "speed_m_s": tuple(speeds),
               "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa,
-              "traces": tuple(_expand(traces))}  # fmt: skip
+              "traces": tuple(_expand(traces)), "held": tuple(held)}  # fmt: skip
     thunks = [_make_env(i, seed, kwargs) for i in range(envs)]
     venv = (SubprocVecEnv(thunks, start_method="forkserver") if vec == "subproc"
             else DummyVecEnv(thunks))  # fmt: skip
@@ -157,11 +160,12 @@ def train_scheduler(
                + (f" --depth-model {depth_model}" if depth_model != "standin" else "")
                + (f" --caa {caa}" if caa != "paper" else "")
                + (f" --trace {' '.join(traces)}" if tuple(traces) != DEFAULT_TRACES
-                  else ""))  # fmt: skip
+                  else "")
+               + (f" --hold {' '.join(held)}" if held else ""))  # fmt: skip
     meta = {"name": name, "action_set": family, "state": state, "reward": reward, "steps": steps,
             "difficulties": list(difficulties), "speeds": list(speeds),
             "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa,
-            "traces": list(traces), "seed": seed,
+            "traces": list(traces), "seed": seed, "held": list(held),
             "episode_s": episode_s, "novelty_stats": _novelty_stats(state, family),
             "command": command}  # fmt: skip
     path = export_actor(model, out, meta)
@@ -249,6 +253,9 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trace", nargs="+", default=list(DEFAULT_TRACES),
                    help="links, one drawn per episode: bw1..bw4, hsdpa:NAME, a file, or "
                         "hsdpa-train (the shared HSDPA traces held for training)")  # fmt: skip
+    p.add_argument("--hold", nargs="+", default=[], choices=sorted(HOLD_GROUPS),
+                   help="an ablation: extended-state inputs trained and flown without "
+                        "(held at 0); depth = the depth reply's risk and age")  # fmt: skip
     p.add_argument("--out", default=None, help="weights (.npz; default out/scheduler/)")
     p.add_argument("--plot", default=None, help="learning-curve PNG (default beside --out)")
 
@@ -259,12 +266,17 @@ def run_train_scheduler_cli(args: argparse.Namespace) -> int:
     bad = sorted(set(args.difficulty) - set(WORLD_DIFFICULTIES))
     if bad:
         raise SystemExit(f"--difficulty must be among {WORLD_DIFFICULTIES}, got {bad}")
+    try:
+        held_indices(args.hold, STATE_SIZES[args.state])
+    except ValueError as exc:
+        raise SystemExit(f"--hold: {exc}") from None
     out = args.out or f"out/scheduler/scheduler_{args.family}_{args.reward}_s{args.seed}.npz"
     s = train_scheduler(args.family, args.steps, args.envs, args.seed, args.reward,
                         args.episode_s, out, args.plot, state=args.state,
                         difficulties=tuple(args.difficulty), speeds=tuple(args.speed),
                         nav_runtime=args.nav_runtime, depth_model=args.depth_model,
-                        caa=args.caa, traces=tuple(args.trace))  # fmt: skip
+                        caa=args.caa, traces=tuple(args.trace),
+                        held=tuple(args.hold))  # fmt: skip
     ends: dict[str, int] = {}
     for c in s["curve"]:
         ends[c["end"]] = ends.get(c["end"], 0) + 1
