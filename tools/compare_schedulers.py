@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from codrone.seeds import parse_seeds
+from navcore.scheduler import FIXED  # a learned scheduler is judged against the best of these
 
 
 def fly(spec: str, seed: int, difficulty: str, speed: float, trace: str, time_limit: float,
@@ -72,10 +73,6 @@ def _near_novel(rows: list[dict]) -> str:
     a, b = near[0] / near[1], other[0] / max(other[1], 1)
     ratio = f"{a / b:.1f}×" if b > 0 else ("∞" if a > 0 else "–")
     return f"{a:.2f} / {b:.2f} ({ratio}, {near[1]} near)"
-
-
-#: The fixed (rule) schedulers: a learned one is judged against the best of these per cell.
-FIXED = ("onboard", "local", "offload", "offload-nodepth", "threshold")
 
 
 def _fly_row(job: tuple) -> dict:
