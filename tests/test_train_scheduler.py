@@ -33,9 +33,10 @@ def test_the_extended_actor_trains_on_mixes_and_speeds_within_1e4_flops(tmp_path
                         vec="dummy", state="extended", difficulties=("mixed", "medium"),
                         speeds=(1.0, 3.0), nav_runtime="onnx", reward="safe-rate",
                         caa="steer", traces=("bw1", "hsdpa-train"),
-                        held=("novelty",))  # fmt: skip
+                        held=("novelty",), collision_penalty=120.0)  # fmt: skip
     assert s["name"] == "a2c" and s["export_agreement"] == 1.0
-    assert s["held"] == ["novelty"] and s["command"].endswith("--hold novelty")
+    assert s["held"] == ["novelty"] and s["collision_penalty"] == 120.0
+    assert s["command"].endswith("--hold novelty --collision-penalty 120")
     assert "--difficulty mixed medium --speed 1 3 --nav-runtime onnx --caa steer" in s["command"]
     assert "--reward safe-rate" in s["command"] and "--trace bw1 hsdpa-train" in s["command"]
     assert s["traces"] == ["bw1", "hsdpa-train"]

@@ -124,6 +124,57 @@ def cell_ratios(rows: list[dict], learned: list[str]) -> dict[tuple, dict[str, f
     return out
 
 
+def report(rows: list[dict], specs: list[str]) -> None:
+    """Print the pooled table, the per-cell means, the ratios to the best fixed
+    scheduler and the e2e latency per trace for ``specs`` (names or NAME=FILE)."""
+    names = [s.partition("=")[0] for s in specs]
+    print("| scheduler | flights | mean m | min m | max m | e2e mean / min ms | depth share "
+          "| depth share near novel / elsewhere | ends |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for s in specs:
+        name = s.partition("=")[0]
+        mine = [r for r in rows if r["scheduler"] == name]
+        ends: dict[str, int] = {}
+        for r in mine:
+            ends[r["end"]] = ends.get(r["end"], 0) + 1
+        dist = [r["distance_m"] for r in mine]
+        print(f"| {name} | {len(mine)} | {np.mean(dist):.1f} | {min(dist):.1f} | "
+              f"{max(dist):.1f} | {np.mean([r['e2e_mean_ms'] for r in mine]):.0f} / "
+              f"{min(r['e2e_min_ms'] for r in mine):.0f} | "
+              f"{np.mean([r['depth_share'] for r in mine]):.2f} | {_near_novel(mine)} | "
+              f"{', '.join(f'{k} {v}' for k, v in sorted(ends.items()))} |")
+    cells = sorted({(r["difficulty"], r["speed"], r["trace"]) for r in rows})
+    print()
+    print("| world | V m/s | trace | " + " | ".join(names) + " |")
+    print("|" + " --- |" * (3 + len(names)))
+    for d, v, tr in cells:
+        means = [np.mean([r["distance_m"] for r in rows if r["scheduler"] == n
+                          and (r["difficulty"], r["speed"], r["trace"]) == (d, v, tr)])
+                 for n in names]  # fmt: skip
+        print(f"| {d} | {v:g} | {tr} | " + " | ".join(f"{m:.1f}" for m in means) + " |")
+    learned = [n for n in names if n not in FIXED]
+    ratios = cell_ratios(rows, learned)
+    if ratios and learned:
+        print()
+        print("Mean distance over the best fixed scheduler's in the cell:")
+        print("| world | V m/s | trace | " + " | ".join(learned) + " |")
+        print("|" + " --- |" * (3 + len(learned)))
+        for (d, v, tr), by in ratios.items():
+            print(f"| {d} | {v:g} | {tr} | "
+                  + " | ".join(f"{by[n]:.2f}" if n in by else "–" for n in learned) + " |")
+        print("| least | | | " + " | ".join(
+            f"{min(r[n] for r in ratios.values() if n in r):.2f}" for n in learned) + " |")
+    print()
+    print("Mean e2e latency (ms, mean of the flights' means) per trace:")
+    traces = sorted({r["trace"] for r in rows})
+    print("| scheduler | " + " | ".join(traces) + " |")
+    print("|" + " --- |" * (1 + len(traces)))
+    for n in names:
+        cells_ms = [[r["e2e_mean_ms"] for r in rows if r["scheduler"] == n and r["trace"] == t
+                     and r["e2e_mean_ms"] is not None] for t in traces]  # fmt: skip
+        print(f"| {n} | " + " | ".join(f"{np.mean(c):.0f}" if c else "–" for c in cells_ms) + " |")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("schedulers", nargs="+")
@@ -136,7 +187,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--caa", choices=("paper", "steer"), default="paper")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--report", type=Path, default=None,
+                    help="fly nothing: print the tables of a --json file (or its "
+                         ".partial.jsonl) for the schedulers named")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.report:
+        try:
+            text = args.report.read_text()
+            rows = (json.loads(text) if args.report.suffix == ".json"
+                    else [json.loads(line) for line in text.splitlines() if line.strip()])  # fmt: skip
+        except (OSError, json.JSONDecodeError) as exc:
+            print(f"compare_schedulers: cannot read {args.report}: {exc}", file=sys.stderr)
+            return 2
+        have = {r.get("scheduler") for r in rows}
+        report(rows, [s for s in args.schedulers if s.partition("=")[0] in have])
+        return 0
     jobs = [(s, seed, d, v, tr, args.time_limit, args.depth_model, args.caa)
             for s in args.schedulers for seed in parse_seeds(args.seeds)
             for d in args.difficulty for v in args.speed for tr in args.trace]  # fmt: skip
@@ -170,52 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         for job in tqdm(todo, unit="flight"):
             land(_fly_row(job))
-    print("| scheduler | flights | mean m | min m | max m | e2e mean / min ms | depth share "
-          "| depth share near novel / elsewhere | ends |")  # fmt: skip
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    for s in args.schedulers:
-        name = s.partition("=")[0]
-        mine = [r for r in rows if r["scheduler"] == name]
-        ends: dict[str, int] = {}
-        for r in mine:
-            ends[r["end"]] = ends.get(r["end"], 0) + 1
-        dist = [r["distance_m"] for r in mine]
-        print(f"| {name} | {len(mine)} | {np.mean(dist):.1f} | {min(dist):.1f} | "
-              f"{max(dist):.1f} | {np.mean([r['e2e_mean_ms'] for r in mine]):.0f} / "
-              f"{min(r['e2e_min_ms'] for r in mine):.0f} | "
-              f"{np.mean([r['depth_share'] for r in mine]):.2f} | {_near_novel(mine)} | "
-              f"{', '.join(f'{k} {v}' for k, v in sorted(ends.items()))} |")
-    cells = sorted({(r["difficulty"], r["speed"], r["trace"]) for r in rows})
-    names = [s.partition("=")[0] for s in args.schedulers]
-    print()
-    print("| world | V m/s | trace | " + " | ".join(names) + " |")
-    print("|" + " --- |" * (3 + len(names)))
-    for d, v, tr in cells:
-        means = [np.mean([r["distance_m"] for r in rows if r["scheduler"] == n
-                          and (r["difficulty"], r["speed"], r["trace"]) == (d, v, tr)])
-                 for n in names]  # fmt: skip
-        print(f"| {d} | {v:g} | {tr} | " + " | ".join(f"{m:.1f}" for m in means) + " |")
-    learned = [n for n in names if n not in FIXED]
-    ratios = cell_ratios(rows, learned)
-    if ratios and learned:
-        print()
-        print("Mean distance over the best fixed scheduler's in the cell:")
-        print("| world | V m/s | trace | " + " | ".join(learned) + " |")
-        print("|" + " --- |" * (3 + len(learned)))
-        for (d, v, tr), by in ratios.items():
-            print(f"| {d} | {v:g} | {tr} | "
-                  + " | ".join(f"{by[n]:.2f}" if n in by else "–" for n in learned) + " |")
-        print("| least | | | " + " | ".join(
-            f"{min(r[n] for r in ratios.values() if n in r):.2f}" for n in learned) + " |")
-    print()
-    print("Mean e2e latency (ms, mean of the flights' means) per trace:")
-    traces = sorted({r["trace"] for r in rows})
-    print("| scheduler | " + " | ".join(traces) + " |")
-    print("|" + " --- |" * (1 + len(traces)))
-    for n in names:
-        cells_ms = [[r["e2e_mean_ms"] for r in rows if r["scheduler"] == n and r["trace"] == t
-                     and r["e2e_mean_ms"] is not None] for t in traces]  # fmt: skip
-        print(f"| {n} | " + " | ".join(f"{np.mean(c):.0f}" if c else "–" for c in cells_ms) + " |")
+    report(rows, args.schedulers)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1) + "\n")

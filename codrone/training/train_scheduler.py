@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -105,6 +106,7 @@ def train_scheduler(
     caa: str = "paper",
     traces: tuple[str, ...] = DEFAULT_TRACES,
     held: tuple[str, ...] = (),
+    collision_penalty: float = 50.0,
 ) -> dict[str, Any]:
     """Train, export, plot; returns a summary (also written beside ``out`` as JSON).
     ``nav_runtime``: what NavNet runs on in the training flights (onnx: the shipped
@@ -113,7 +115,8 @@ def train_scheduler(
     ``caa``: the CAA of the training flights (paper or steer); ``traces``: the links,
     one drawn per episode (``hsdpa-train``: the shared traces held for training,
     codrone.scheduler.traces.hsdpa_split); ``held``: inputs an ablation trains (and its
-    actor flies) without, held at 0 (navcore.scheduler.HOLD_GROUPS)."""
+    actor flies) without, held at 0 (navcore.scheduler.HOLD_GROUPS); ``collision_penalty``:
+    what a collision (or a deviation) costs, in rewards of one decision."""
     import torch
     from stable_baselines3 import A2C
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
@@ -123,7 +126,8 @@ def train_scheduler(
     kwargs = {"family": family, "reward": reward, "episode_s": episode_s, "state": state,
               "difficulty": tuple(difficulties), "speed_m_s": tuple(speeds),
               "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa,
-              "traces": tuple(_expand(traces)), "held": tuple(held)}  # fmt: skip
+              "traces": tuple(_expand(traces)), "held": tuple(held),
+              "collision_penalty": float(collision_penalty)}  # fmt: skip
     thunks = [_make_env(i, seed, kwargs) for i in range(envs)]
     venv = (SubprocVecEnv(thunks, start_method="forkserver") if vec == "subproc"
             else DummyVecEnv(thunks))  # fmt: skip
@@ -161,11 +165,14 @@ def train_scheduler(
                + (f" --caa {caa}" if caa != "paper" else "")
                + (f" --trace {' '.join(traces)}" if tuple(traces) != DEFAULT_TRACES
                   else "")
-               + (f" --hold {' '.join(held)}" if held else ""))  # fmt: skip
+               + (f" --hold {' '.join(held)}" if held else "")
+               + (f" --collision-penalty {collision_penalty:g}" if collision_penalty != 50
+                  else ""))  # fmt: skip
     meta = {"name": name, "action_set": family, "state": state, "reward": reward, "steps": steps,
             "difficulties": list(difficulties), "speeds": list(speeds),
             "nav_runtime": nav_runtime, "depth_model": depth_model, "caa": caa,
             "traces": list(traces), "seed": seed, "held": list(held),
+            "collision_penalty": float(collision_penalty),
             "episode_s": episode_s, "novelty_stats": _novelty_stats(state, family),
             "command": command}  # fmt: skip
     path = export_actor(model, out, meta)
@@ -256,6 +263,8 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hold", nargs="+", default=[], choices=sorted(HOLD_GROUPS),
                    help="an ablation: extended-state inputs trained and flown without "
                         "(held at 0); depth = the depth reply's risk and age")  # fmt: skip
+    p.add_argument("--collision-penalty", type=float, default=50.0,
+                   help="what a collision costs, in rewards of one decision (not for qon)")
     p.add_argument("--out", default=None, help="weights (.npz; default out/scheduler/)")
     p.add_argument("--plot", default=None, help="learning-curve PNG (default beside --out)")
 
@@ -270,13 +279,17 @@ def run_train_scheduler_cli(args: argparse.Namespace) -> int:
         held_indices(args.hold, STATE_SIZES[args.state])
     except ValueError as exc:
         raise SystemExit(f"--hold: {exc}") from None
+    if not math.isfinite(args.collision_penalty) or args.collision_penalty < 0:
+        raise SystemExit(f"--collision-penalty must be a finite cost >= 0, "
+                         f"got {args.collision_penalty}")  # fmt: skip
     out = args.out or f"out/scheduler/scheduler_{args.family}_{args.reward}_s{args.seed}.npz"
     s = train_scheduler(args.family, args.steps, args.envs, args.seed, args.reward,
                         args.episode_s, out, args.plot, state=args.state,
                         difficulties=tuple(args.difficulty), speeds=tuple(args.speed),
                         nav_runtime=args.nav_runtime, depth_model=args.depth_model,
                         caa=args.caa, traces=tuple(args.trace),
-                        held=tuple(args.hold))  # fmt: skip
+                        held=tuple(args.hold),
+                        collision_penalty=args.collision_penalty)  # fmt: skip
     ends: dict[str, int] = {}
     for c in s["curve"]:
         ends[c["end"]] = ends.get(c["end"], 0) + 1
