@@ -1,0 +1,65 @@
+"""tools/compare_schedulers.py: a stored run's tables (no flight flown), the ratio to the best
+fixed scheduler per cell, and a partial file that refuses rows of other settings."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+TOOL = Path(__file__).resolve().parent.parent / "tools" / "compare_schedulers.py"
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("compare_schedulers", TOOL)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _row(scheduler, seed, distance, trace="bw1", e2e=10.0, **extra):
+    return {"scheduler": scheduler, "seed": seed, "difficulty": "mixed", "speed": 2.0,
+            "trace": trace, "distance_m": distance, "end": "time_limit", "hit": "",
+            "e2e_mean_ms": e2e, "e2e_min_ms": 3.0, "depth_share": 0.0,
+            "depth_by_near": {"none": [0, 10]}, "time_limit": 90.0,
+            "depth_model": "standin", "caa": "steer", **extra}  # fmt: skip
+
+
+def test_cell_ratios_divide_by_the_best_fixed_scheduler_in_each_cell():
+    rows = [_row("a2c", 1, 50.0), _row("a2c", 2, 70.0), _row("onboard", 1, 80.0),
+            _row("onboard", 2, 80.0), _row("local", 1, 100.0), _row("local", 2, 60.0),
+            _row("a2c", 1, 40.0, trace="bw4"), _row("onboard", 1, 80.0, trace="bw4")]  # fmt: skip
+    ratios = _tool().cell_ratios(rows, ["a2c"])
+    # onboard and local both average 80 m there
+    assert ratios[("mixed", 2.0, "bw1")]["a2c"] == pytest.approx(60.0 / 80.0)
+    assert ratios[("mixed", 2.0, "bw4")]["a2c"] == pytest.approx(0.5)
+
+
+def test_report_prints_a_stored_run_without_flying(tmp_path):
+    f = tmp_path / "run.json"
+    f.write_text(json.dumps([_row("a2c", 1, 50.0, e2e=20.0), _row("onboard", 1, 100.0)]))
+    out = subprocess.run([sys.executable, str(TOOL), "--report", str(f), "a2c", "onboard"],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "| mixed | 2 | bw1 | 0.50 |" in out.stdout  # a2c over the best fixed one
+    assert "| a2c | 20 |" in out.stdout and "| onboard | 10 |" in out.stdout  # e2e per trace
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("{not json\n")
+    out = subprocess.run([sys.executable, str(TOOL), "--report", str(bad), "a2c"],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 2 and "cannot read" in out.stderr
+
+
+def test_a_partial_file_refuses_rows_flown_under_other_settings(tmp_path):
+    tool = _tool()
+    f = tmp_path / "run.partial.jsonl"
+    f.write_text(json.dumps(_row("a2c", 1, 50.0)) + "\n\n")
+    assert len(tool.load_partial(f, 90.0, "standin", "steer")) == 1
+    with pytest.raises(ValueError, match="flown with"):
+        tool.load_partial(f, 90.0, "standin", "paper")
+    f.write_text('{"scheduler": "a2c"}\n')
+    with pytest.raises(ValueError, match="not a flight row"):
+        tool.load_partial(f, 90.0, "standin", "steer")
+    assert tool.load_partial(tmp_path / "absent.jsonl", 90.0, "standin", "steer") == []
