@@ -194,8 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.report:
         try:
             text = args.report.read_text()
+            lines = [line for line in text.splitlines() if line.strip()]
             rows = (json.loads(text) if args.report.suffix == ".json"
-                    else [json.loads(line) for line in text.splitlines() if line.strip()])  # fmt: skip
+                    else [json.loads(line) for line in lines])  # fmt: skip
         except (OSError, json.JSONDecodeError) as exc:
             print(f"compare_schedulers: cannot read {args.report}: {exc}", file=sys.stderr)
             return 2
