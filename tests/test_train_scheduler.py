@@ -43,3 +43,12 @@ def test_the_extended_actor_trains_on_mixes_and_speeds_within_1e4_flops(tmp_path
     assert s["nav_runtime"] == "onnx" and s["caa"] == "steer"
     m = MlpScheduler(out)
     assert m.inputs == 8 and m.flops() <= 1e4 and m.held == (4,)
+
+
+def test_return_per_decision_compares_the_first_and_last_fifth_of_the_episodes():
+    from codrone.training.train_scheduler import return_per_decision
+
+    curve = [{"return": r * 10.0, "length": 10} for r in (0.1, 0.2, 0.5, 0.5, 0.5, 0.8, 0.9)]
+    first, last = return_per_decision(curve)  # a fifth of 7 episodes: 1
+    assert first == pytest.approx(0.1) and last == pytest.approx(0.9)
+    assert all(np.isnan(return_per_decision(curve[:4])))

@@ -186,6 +186,16 @@ def train_scheduler(
     return summary
 
 
+def return_per_decision(curve: list[dict[str, float]]) -> tuple[float, float]:
+    """Mean episode return per decision over the first and the last fifth of the episodes
+    (how far the learning curve rose; NaN for a curve of fewer than 5 episodes)."""
+    k = len(curve) // 5
+    if k == 0:
+        return float("nan"), float("nan")
+    per = [c["return"] / max(c["length"], 1) for c in curve]
+    return float(np.mean(per[:k])), float(np.mean(per[-k:]))
+
+
 def plot_curve(curve: list[dict[str, float]], png: str | Path, title: str) -> Path:
     """Episode return (per decision, so episodes of any length compare) and distance
     against training steps, with a running mean over 10 episodes."""
@@ -293,6 +303,8 @@ def run_train_scheduler_cli(args: argparse.Namespace) -> int:
     ends: dict[str, int] = {}
     for c in s["curve"]:
         ends[c["end"]] = ends.get(c["end"], 0) + 1
+    first, last = return_per_decision(s["curve"])
     print(f"trained {s['steps']} steps in {s['wall_s']:.0f} s ({s['steps_per_s']:.1f}/s), "
-          f"{s['episodes']} episodes {ends}; weights {s['weights']}")  # fmt: skip
+          f"{s['episodes']} episodes {ends}, return per decision {first:.3f} → {last:.3f} "
+          f"(first / last fifth); weights {s['weights']}")  # fmt: skip
     return 0
