@@ -116,8 +116,7 @@ class SchedulerRule:
 
     def observe(self, flown: FlownDecision) -> None:
         t = self.tracker
-        if math.isfinite(flown.speed_m_s):
-            t.speed_m_s = max(float(flown.speed_m_s), 0.0)
+        t.observe_speed(flown.speed_m_s)
         if flown.novelty is not None:
             t.observe_novelty(flown.novelty)
         if flown.window_risk is not None:

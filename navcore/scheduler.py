@@ -145,7 +145,12 @@ class StateTracker:
         and (extended state) the speed command it gave."""
         self.theta_rad, self.p = float(theta_rad), float(p)
         self._p.append(float(p))
-        if speed_m_s is not None and math.isfinite(speed_m_s):
+        if speed_m_s is not None:
+            self.observe_speed(speed_m_s)
+
+    def observe_speed(self, speed_m_s: float) -> None:
+        """The speed command a decision gave (m/s, clamped at 0); non-finite is ignored."""
+        if math.isfinite(speed_m_s):
             self.speed_m_s = max(float(speed_m_s), 0.0)
 
     def observe_bandwidth(self, mbit_s: float | None) -> None:
