@@ -77,6 +77,27 @@ def test_safe_rate_pays_the_commanded_speed_where_the_commanded_way_is_clear():
         e.close()
 
 
+def test_progress_rate_pays_speed_along_the_road_and_sums_to_the_distance_flown():
+    e = SchedulerEnv(episode_s=3.0, seeds=[100], reward="progress-rate", caa="steer")
+    try:
+        e.reset(seed=5)
+        assert e.flight is not None
+        total, t_prev, done = 0.0, 0.0, False
+        rewards = []
+        while not done:
+            _, reward, term, trunc, info = e.step(1)  # onboard + depth: slow decisions
+            rewards.append(reward)
+            # reward × step time × V_max is the road gained in the step
+            total += reward * (e.flight.t - t_prev) * e.control.v_max_m_s
+            t_prev = e.flight.t
+            done = term or trunc
+        assert info["end_reason"] == "time_limit"
+        assert total == pytest.approx(info["distance_m"], rel=1e-6)
+        assert rewards[0] < 0.5 < rewards[-1] <= 1.05  # from rest to about V_max
+    finally:
+        e.close()
+
+
 def test_an_unknown_caa_is_refused():
     with pytest.raises(ValueError):
         SchedulerEnv(episode_s=1.0, seeds=[100], caa="swerve")

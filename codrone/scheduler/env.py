@@ -23,7 +23,13 @@ and a bandwidth trace.
   indicator saturates (≥ 3 m ahead almost always), so nothing paid for depth; here a
   decision flown fast into what lies within two seconds earns nothing, and a stop earns
   nothing either, so depth pays where it turns or slows the drone in time and costs its
-  latency elsewhere.
+  latency elsewhere. ``progress-rate`` (ours, what the evaluation measures): the road
+  gained during the step over the time the step took, over V_max — the flight's speed
+  along the road as a share of V_max — and the same ``-collision_penalty``. Each step's
+  reward is a rate, so the critic's horizon of decisions values the mean speed over the
+  next decisions: latency costs only what it costs the flight (a stale decision, a stop,
+  a collision), not once more as ``safe-rate``'s × 0.1 s / held does, which halves a
+  190 ms onboard-depth decision's pay whatever it bought (``tools/reward_of_rules.py``).
 
 ``caa``: the CAA the training flights run (``paper`` or ``steer``, navcore.steer), as the
 method the actor will fly in.
@@ -49,7 +55,7 @@ from navcore.scheduler import ACTION_SETS, STATE_SIZES, held_indices
 from navcore.steer import check_mode
 from sitl_bridge.world import generate_world
 
-REWARDS = ("qon", "qon+safety", "qon-rate", "safe-rate")
+REWARDS = ("qon", "qon+safety", "qon-rate", "safe-rate", "progress-rate")
 TRAIN_SEEDS = range(100, 3000)
 FAIL_ENDS = ("collision", "deviation")
 
@@ -102,7 +108,7 @@ class SchedulerEnv(gym.Env):
                                   depth_spec=depth_model, nav_runtime=nav_runtime,
                                   novelty=state == "extended")  # fmt: skip
         self.flight: SimFlight | None = None
-        self._last_distance = 0.0
+        self._last_distance, self._last_t = 0.0, 0.0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -122,7 +128,7 @@ class SchedulerEnv(gym.Env):
             time_limit_s=self.episode_s, seed=int(rng.integers(2**31)), link_offset_s=offset,
             caa_mode=self.caa,
         )  # fmt: skip
-        self._last_distance = 0.0
+        self._last_distance, self._last_t = 0.0, 0.0
         info = {"world_seed": world_seed, "trace": trace, "offset_s": offset,
                 "difficulty": self.difficulty, "speed_m_s": self.control.v_max_m_s}  # fmt: skip
         return self._obs(), info
@@ -148,6 +154,11 @@ class SchedulerEnv(gym.Env):
                 self.progress_weight * (d - self._last_distance) / (self.control.v_max_m_s * 0.1)
             )
             self._last_distance = d
+        if self.reward_kind == "progress-rate":
+            d, t = float(self.flight.truth.distance_m), float(self.flight.t)
+            dt = t - self._last_t
+            reward = (d - self._last_distance) / (dt * self.control.v_max_m_s) if dt > 0 else 0.0
+            self._last_distance, self._last_t = d, t
         end = self.flight.sim.end_reason if self.flight.done else None
         terminated = end is not None and end != "time_limit"
         truncated = end == "time_limit"

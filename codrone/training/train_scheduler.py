@@ -243,15 +243,18 @@ def extend_actor(paper: str | Path, out: str | Path) -> Path:
 
 
 def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
+    from codrone.scheduler.env import REWARDS
+
     p.add_argument("--family", choices=("codrone", "adadrone"), default="codrone",
                    help="codrone: <l, o, c>, gray NavNet; adadrone: <l, c>, RGB")  # fmt: skip
     p.add_argument("--steps", type=int, default=10_000, help="decisions to train on")
     p.add_argument("--envs", type=int, default=2, help="environment processes")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--reward", choices=("qon", "qon+safety", "qon-rate", "safe-rate"),
+    p.add_argument("--reward", choices=REWARDS,
                    default="qon-rate",
                    help="safe-rate: qon-rate on the CAA's commanded direction at a "
-                        "speed-scaled clearance, times speed (docs/scheduler.md)")  # fmt: skip
+                        "speed-scaled clearance, times speed; progress-rate: speed along "
+                        "the road over V_max (docs/scheduler.md)")  # fmt: skip
     p.add_argument("--episode-s", type=float, default=60.0, help="flight length, sim s")
     p.add_argument("--difficulty", nargs="+", default=["medium"],
                    help="world kinds (levels or mixes), one drawn per episode")
