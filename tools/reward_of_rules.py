@@ -69,8 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    env = make_env(args.difficulty, args.speed, args.reward, args.episode_s,
-                   args.collision_penalty)
+    env = make_env(args.difficulty, args.speed, args.reward, args.episode_s, args.collision_penalty)
     out = {"settings": {k: v for k, v in vars(args).items() if k != "json"}, "rules": {}}
     print(f"{'rule':28s} {'return/ep':>9s} {'ret/dec':>8s} {'dec/ep':>7s} {'depth':>6s} "
           f"{'metres':>7s}  ends")  # fmt: skip
