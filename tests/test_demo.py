@@ -129,6 +129,9 @@ def test_a_part_dying_mid_flight_or_ctrl_c_stops_every_part_in_order(tmp_path, v
         parts = _children(demo.pid)
         assert set(parts) == set(PART_COMMANDS.values()), parts
         if victim == "ctrl-c":
+            # The interrupt must land mid-flight: a flight already over ends the demo
+            # normally (exit 0), which is not what this case checks.
+            assert not (tmp_path / "bridge.json").exists(), "the flight ended before Ctrl-C"
             demo.send_signal(signal.SIGINT)
         else:
             os.killpg(parts[PART_COMMANDS[victim]], signal.SIGKILL)
