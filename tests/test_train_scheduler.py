@@ -52,3 +52,10 @@ def test_return_per_decision_compares_the_first_and_last_fifth_of_the_episodes()
     first, last = return_per_decision(curve)  # a fifth of 7 episodes: 1
     assert first == pytest.approx(0.1) and last == pytest.approx(0.9)
     assert all(np.isnan(return_per_decision(curve[:4])))
+
+
+def test_the_command_line_offers_exactly_the_environments_rewards():
+    from codrone.scheduler.env import REWARDS
+    from codrone.training import train_scheduler
+
+    assert train_scheduler.REWARDS == REWARDS

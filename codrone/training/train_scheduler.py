@@ -24,6 +24,9 @@ import numpy as np
 from navcore.scheduler import HOLD_GROUPS, STATE_SIZES, held_indices, load_mlp, mlp_flops, save_mlp
 
 DEFAULT_TRACES = ("bw1", "bw2", "bw3", "bw4")
+# codrone.scheduler.env.REWARDS, spelled out: importing the environment would pull the
+# simulator into every command line (tests/test_train_scheduler.py keeps the two equal).
+REWARDS = ("qon", "qon+safety", "qon-rate", "safe-rate", "progress-rate")
 
 
 def _expand(traces: tuple[str, ...]) -> list[str]:
@@ -243,8 +246,6 @@ def extend_actor(paper: str | Path, out: str | Path) -> Path:
 
 
 def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
-    from codrone.scheduler.env import REWARDS
-
     p.add_argument("--family", choices=("codrone", "adadrone"), default="codrone",
                    help="codrone: <l, o, c>, gray NavNet; adadrone: <l, c>, RGB")  # fmt: skip
     p.add_argument("--steps", type=int, default=10_000, help="decisions to train on")
