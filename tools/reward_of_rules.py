@@ -19,11 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from codrone.scheduler.env import REWARDS, SchedulerEnv
-from navcore.scheduler import FixedScheduler, MlpScheduler, canonical
+from navcore.scheduler import MlpScheduler, canonical, make_scheduler
 
 
 def _rule(spec: str):
-    return MlpScheduler(spec) if spec.endswith(".npz") else FixedScheduler(spec)
+    """An actor's .npz, or any scheduler name :func:`make_scheduler` knows."""
+    return MlpScheduler(spec) if spec.endswith(".npz") else make_scheduler(spec)
 
 
 def make_env(difficulty: str, speed_m_s: float, reward: str, episode_s: float,
@@ -59,7 +60,7 @@ def fly(env: SchedulerEnv, rule, episodes: int, seed: int) -> list[dict]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rules", nargs="+", default=["onboard", "local"],
-                    help="fixed scheduler names or actor .npz files")  # fmt: skip
+                    help="scheduler names (a2c, local, …) or actor .npz files")  # fmt: skip
     ap.add_argument("--difficulty", default="mixed")
     ap.add_argument("--speed", type=float, default=2.0)
     ap.add_argument("--episodes", type=int, default=12)
