@@ -111,13 +111,20 @@ def _lines(path: Path) -> int:
 KILLS = ["bridge", "edge", "VLM stand-in", "companion", "ctrl-c"]
 
 
+def _start_with_sigint_ignored() -> None:  # in the child, between fork and exec
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("victim", KILLS)
 def test_a_part_dying_mid_flight_or_ctrl_c_stops_every_part_in_order(tmp_path, victim):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # Started as a non-interactive shell's `demo &` starts it, with SIGINT ignored: the
+    # demo's Ctrl-C must land all the same (Python gives no KeyboardInterrupt there).
     demo = subprocess.Popen(
         [sys.executable, "-m", "codrone.cli", *demo_options(tmp_path, "--duration", "120")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        preexec_fn=_start_with_sigint_ignored,
     )  # fmt: skip
     try:
         deadline = time.monotonic() + 180.0

@@ -317,6 +317,10 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
             viewer = _start_live_view(plan, args)
         except (RuntimeError, TimeoutError) as exc:
             raise RuntimeError(f"the live viewer did not start: {exc} (--view-port?)") from exc
+    # Both installed explicitly: a demo started with SIGINT ignored (a non-interactive
+    # shell's `cmd &` does that) gets no KeyboardInterrupt from Python, and its Ctrl-C
+    # would be swallowed while the flight went on.
+    old_int = signal.signal(signal.SIGINT, _raise_interrupted)
     old_term = signal.signal(signal.SIGTERM, _raise_interrupted)
     failure: BaseException | None = None
     try:
@@ -330,7 +334,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     finally:
         # The ordered stop must finish (every wait in it is bounded): a second Ctrl-C
         # would leave the drone in the air.
-        old_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         try:
             codes = stop_all(plan)
