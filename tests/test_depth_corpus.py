@@ -53,6 +53,8 @@ def test_corpus_never_calls_the_novel_kinds_generators(monkeypatch):
     assert data["depth"].shape == (3, 48, 48) and float(data["depth"].min()) > 0.0
     dense3 = CorpusConfig.broad3(frames_per_world=3, world_length_m=120)
     assert record_corpus_world(CORPUS_SEEDS[1], dense3)["rgb"].shape == (3, 96, 96, 3)
+    dense4 = CorpusConfig.broad4(frames_per_world=4, world_length_m=120)
+    assert record_corpus_world(CORPUS_SEEDS[2], dense4)["rgb"].shape == (4, 96, 96, 3)
 
 
 def _documented_seeds() -> set[int]:
@@ -247,3 +249,43 @@ def test_corpus_variety_3_adds_contrast_stripes_bent_thin_shapes_and_lattices():
     assert turned > 60
     drawn = [random_shape(rng, 0.0, 0.0, 3) for _ in range(300)]
     assert len(drawn) == 300 and all(drawn)
+
+
+def test_corpus_variety_4_adds_upright_figures_and_backdrops():
+    from codrone.training.corpus_backdrops import (
+        BACKDROP_SHARE,
+        WALL_SHARE,
+        backdrop_layout,
+        figure,
+    )
+
+    rng = np.random.default_rng(7)
+    figures = [figure(rng, 0.0, 0.0, random_colour) for _ in range(200)]
+    tops = []
+    for prims in figures:
+        assert all(q[2][2] > 0.0 for q in prims)  # standing on the ground, not in it
+        assert len({q[4] for q in prims}) >= 2  # parts in their own colours
+        tops.append(max(q[2][2] + (q[1][0] if q[0] == "sphere" else q[1][-1] / 2.0)
+                        for q in prims))  # fmt: skip
+    assert min(tops) > 0.4 and max(tops) < 2.8 and np.ptp(tops) > 1.0  # many statures
+    # Layouts: the shares as set; the verge ones on the cliff's side, the camera turned
+    # toward it; a wall's shapes always stand before the wall.
+    kinds = {"usual": 0, "wall": 0, "verge": 0}
+    for i in range(2000):
+        sign = 1.0 if i % 2 else -1.0
+        lay = backdrop_layout(rng, 0.0, 0.0, 0.0, 3.5, sign, 5.0, (0.8, 25.0), random_colour)
+        if lay.backdrop:
+            kinds["wall"] += 1
+            wall_x = float(np.mean([q[2][0] for q in lay.backdrop]))  # the bands' centre
+            assert lay.ahead_m[1] <= wall_x - 1.5 + 1e-9 and lay.across is None
+        elif lay.across is not None:
+            kinds["verge"] += 1
+            lo, hi = lay.across
+            assert 3.5 < sign * lo <= 8.5 and 3.5 < sign * hi <= 8.5
+            assert lay.turn_rad * sign < 0.0  # right (sign +1) is a smaller heading
+        else:
+            kinds["usual"] += 1
+    assert abs(kinds["wall"] / 2000 - BACKDROP_SHARE * WALL_SHARE) < 0.04
+    assert abs(kinds["verge"] / 2000 - BACKDROP_SHARE * (1 - WALL_SHARE)) < 0.04
+    drawn = [random_shape(rng, 0.0, 0.0, 4) for _ in range(300)]
+    assert sum(len({q[4] for q in s}) >= 3 and len(s) >= 4 for s in drawn) > 20

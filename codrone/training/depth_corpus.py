@@ -41,11 +41,12 @@ import numpy as np
 import pybullet as p
 from tqdm import tqdm
 
+from codrone.training.corpus_backdrops import SHAPES_4, backdrop_layout, figure
 from codrone.training.corpus_shapes import DRAW_3, SHAPES_3
 from sitl_bridge.camera import PALETTE
 from sitl_bridge.frames import yaw_world_to_ned
 from sitl_bridge.sim import SimConfig, SimCore
-from sitl_bridge.world import DIFFICULTIES, WorldSpec, generate_world
+from sitl_bridge.world import CLIFF_OFFSET_M, DIFFICULTIES, WorldSpec, generate_world
 
 CORPUS_SEEDS = tuple(range(60000, 61000))
 EVALUATION_SEED_CEILING = 10000  # every world seed flown or benched in the docs is below
@@ -54,8 +55,9 @@ _SHAPE_WEIGHTS = {
     1: (0.22, 0.14, 0.2, 0.18, 0.1, 0.16),
     2: (0.22, 0.16, 0.22, 0.16, 0.08, 0.16),
     3: (0.12, 0.09, 0.12, 0.08, 0.05, 0.1, 0.22, 0.14, 0.08),  # SHAPES + SHAPES_3
+    4: (0.1, 0.08, 0.1, 0.07, 0.04, 0.08, 0.2, 0.12, 0.06, 0.15),  # ... + SHAPES_4
 }
-VARIETIES = (1, 2, 3)
+VARIETIES = (1, 2, 3, 4)
 OCCLUDER_SHARE = 0.3  # variety 3: shapes that get a second one nearer, on about the same ray
 
 
@@ -98,6 +100,11 @@ class CorpusConfig:
     def broad3(cls, **kw: int) -> CorpusConfig:
         """Variety 3 at the density of :meth:`dense`."""
         return cls(variety=3, min_shapes=3, max_shapes=12, empty_share=0.1, **kw)
+
+    @classmethod
+    def broad4(cls, **kw: int) -> CorpusConfig:
+        """Variety 4 (:mod:`codrone.training.corpus_backdrops`) at the same density."""
+        return cls(variety=4, min_shapes=3, max_shapes=12, empty_share=0.1, **kw)
 
 
 def corpus_world(seed: int, cfg: CorpusConfig) -> WorldSpec:
@@ -159,9 +166,12 @@ def random_shape(
     """One procedural shape standing at (or hanging over) world (x, y): its primitives
     (``variety`` as in :class:`CorpusConfig`; 1 draws exactly as the first corpus did)."""
     kinds = SHAPES + SHAPES_3 if variety >= 3 else SHAPES
+    kinds = kinds + SHAPES_4 if variety >= 4 else kinds
     kind = kinds[int(rng.choice(len(kinds), p=_SHAPE_WEIGHTS[variety]))]
     if kind in DRAW_3:
         return DRAW_3[kind](rng, x, y, random_colour)
+    if kind == "figure":
+        return figure(rng, x, y, random_colour)
     colour = random_colour(rng)
     yaw = float(rng.uniform(-math.pi, math.pi))
     banded = rng.random() < 0.33
@@ -307,6 +317,7 @@ def record_corpus_world(seed: int, cfg: CorpusConfig) -> dict[str, np.ndarray]:
     with SimCore(world, SimConfig()) as sim:
         road, cid = sim.road, sim.client_id
         hw = road.half_width_m
+        cliff_sign = 1.0 if world.sea_side == "left" else -1.0  # the cliff: the other side
         while len(rgbs) < cfg.frames_per_world:
             s = float(rng.uniform(0.0, road.length_m - 30.0))
             lat = float(rng.uniform(-cfg.lateral_m, cfg.lateral_m))
@@ -316,12 +327,20 @@ def record_corpus_world(seed: int, cfg: CorpusConfig) -> dict[str, np.ndarray]:
             heading = road.point_at(s)[2] + float(rng.uniform(-cfg.yaw_rad, cfg.yaw_rad))
             alt = cfg.altitude_m + float(rng.uniform(-cfg.altitude_jitter_m, cfg.altitude_jitter_m))
             bodies = []
+            layout = None
+            if cfg.variety >= 4:
+                layout = backdrop_layout(rng, x, y, heading, hw, cliff_sign, CLIFF_OFFSET_M,
+                                         cfg.ahead_m, random_colour)  # fmt: skip
+                bodies += [_add_body(cid, prim) for prim in layout.backdrop]
             if rng.random() >= cfg.empty_share:
                 for _ in range(int(rng.integers(cfg.min_shapes, cfg.max_shapes + 1))):
-                    lo, hi = cfg.ahead_m
+                    lo, hi = cfg.ahead_m if layout is None else layout.ahead_m
                     d = lo + (hi - lo) * float(rng.random()) ** 2  # more near than far
                     # Ahead along the camera's heading, spread across the road and verges.
-                    across = float(np.clip(rng.normal(0.0, hw), -hw - 2.5, hw + 2.5))
+                    if layout is not None and layout.across is not None:
+                        across = float(rng.uniform(*layout.across)) - lat  # road -> camera
+                    else:
+                        across = float(np.clip(rng.normal(0.0, hw), -hw - 2.5, hw + 2.5))
                     ox = x + d * math.cos(heading) + across * math.sin(heading)
                     oy = y + d * math.sin(heading) - across * math.cos(heading)
                     shapes = random_shape(rng, ox, oy, cfg.variety)
@@ -335,6 +354,8 @@ def record_corpus_world(seed: int, cfg: CorpusConfig) -> dict[str, np.ndarray]:
                         # Never around the lens: the camera would see a shape's inside.
                         if math.dist(prim[2], (x, y, alt)) > _radius(prim) + 0.4:
                             bodies.append(_add_body(cid, prim))
+            if layout is not None:
+                heading += layout.turn_rad
             st = sim.vehicle.state
             st.position_ned[:] = (x, -y, -alt)
             st.yaw_rad = yaw_world_to_ned(heading)
