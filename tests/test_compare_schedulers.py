@@ -1,22 +1,19 @@
 """tools/compare_schedulers.py: a stored run's tables (no flight flown), the ratio to the best
 fixed scheduler per cell, and a partial file that refuses rows of other settings."""
 
-import importlib.util
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-TOOL = Path(__file__).resolve().parent.parent / "tools" / "compare_schedulers.py"
+from tests.tool_module import TOOLS, load_tool
+
+TOOL = TOOLS / "compare_schedulers.py"
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("compare_schedulers", TOOL)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_tool("compare_schedulers")
 
 
 def _row(scheduler, seed, distance, trace="bw1", e2e=10.0, **extra):

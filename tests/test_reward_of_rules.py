@@ -1,16 +1,10 @@
 """tools/reward_of_rules.py: every rule meets the same draws, and its rows say what it did."""
 
-import importlib.util
-from pathlib import Path
-
-TOOL = Path(__file__).resolve().parent.parent / "tools" / "reward_of_rules.py"
+from tests.tool_module import load_tool
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("reward_of_rules", TOOL)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_tool("reward_of_rules")
 
 
 def test_rules_fly_the_same_draws_and_local_asks_for_depth_onboard_never():
