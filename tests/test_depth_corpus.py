@@ -225,6 +225,12 @@ def test_ci_sized_broad2_run_at_another_input_size_exports_a_matching_onnx(tmp_p
     assert model3.input_size == 64 and meta3["init"] == str(out)
     assert meta3["corpus"] == "broad3" and meta3["train_seeds"] == [CORPUS_SEEDS[200]]
     assert meta3["grad_weight"] == 0.5 and meta3["near_weight"] == 2.0
+    # broad4: the same recipe on variety 4's worlds.
+    out4 = tmp_path / "b4.pt"
+    argv4 = [argv3[0], "broad4", argv3[2], "360", *argv3[4:-2], str(out4), "--no-progress"]
+    assert main(argv4) == 0
+    _, meta4 = load_standin(out4)
+    assert meta4["corpus"] == "broad4" and meta4["train_seeds"] == [CORPUS_SEEDS[360]]
 
 
 def test_corpus_variety_3_adds_contrast_stripes_bent_thin_shapes_and_lattices():
