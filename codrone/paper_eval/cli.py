@@ -53,6 +53,9 @@ def add_paper_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-limit", type=float, default=None, help="override flight time, s")
     p.add_argument("--nav-runs", type=int, default=50, help="timed runs per NavNet model")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--fly-alone", action="store_true",
+                   help="fly every flight from its start, not sharing the way to the first "
+                        "VLM session with the flights that differ only after it")  # fmt: skip
 
 
 def _override(grid: GridConfig, args: argparse.Namespace, cfg: PaperConfig) -> GridConfig:
@@ -118,7 +121,8 @@ def run_paper_cli(args: argparse.Namespace) -> int:
         started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         try:
             summary = run_flights(specs + ([case] if case else []), store, args.workers,
-                                  args.ray, not args.no_progress, args.limit)  # fmt: skip
+                                  args.ray, not args.no_progress, args.limit,
+                                  share_prefixes=not args.fly_alone)  # fmt: skip
         except RuntimeError as exc:
             log.error("%s", exc)
             return 2

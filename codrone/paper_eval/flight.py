@@ -133,8 +133,16 @@ def timeline_rows(timeline: list[Any]) -> list[dict[str, Any]]:
     return rows
 
 
-def _fly_scheduled(spec: FlightSpec, world: Any, control: Any,
-                   fly_scheduled: Callable[..., Any]) -> dict[str, Any]:  # fmt: skip
+def spec_vlm(spec: FlightSpec, world: Any) -> Any:
+    """The VLM module ``spec`` names (``codrone.sim.vlm.SimVlm``), or None for none."""
+    from codrone.sim.vlm import sim_vlm_named
+
+    kw = spec.fly_keywords()
+    return sim_vlm_named(str(kw.get("vlm", "off")), world, spec.seed, _vlm_params(kw))
+
+
+def _fly_scheduled(spec: FlightSpec, world: Any, control: Any, fly_scheduled: Callable[..., Any],
+                   branch: Callable[[Any], None] | None = None) -> dict[str, Any]:  # fmt: skip
     from codrone.sim.latency_files import (
         DEFAULT_EDGE,
         DEFAULT_ONBOARD,
@@ -142,7 +150,6 @@ def _fly_scheduled(spec: FlightSpec, world: Any, control: Any,
         make_latency,
     )
     from codrone.sim.pipeline import Pipeline
-    from codrone.sim.vlm import sim_vlm_named
     from navcore.scheduler import make_scheduler, reads_extended
 
     kw = spec.fly_keywords()
@@ -170,13 +177,14 @@ def _fly_scheduled(spec: FlightSpec, world: Any, control: Any,
         return out
 
     pipeline.run = timed_run  # type: ignore[method-assign]  # time each decision's compute
-    vlm = sim_vlm_named(str(kw.get("vlm", "off")), world, spec.seed, _vlm_params(kw))
+    vlm = spec_vlm(spec, world)
     timeline: list[Any] | None = [] if spec.timeline else None
+    more = {} if branch is None else {"branch": branch}
     try:
         record = fly_scheduled(world, scheduler, pipeline, control, spec.time_limit_s,
                                seed=spec.seed, trace=spec.trace or "", timeline=timeline,
                                decision_hz=spec.decision_hz, vlm=vlm,
-                               caa_mode=str(kw.get("caa_mode", "paper")))  # fmt: skip
+                               caa_mode=str(kw.get("caa_mode", "paper")), **more)  # fmt: skip
     finally:
         if vlm is not None:
             vlm.close()
@@ -187,8 +195,10 @@ def _fly_scheduled(spec: FlightSpec, world: Any, control: Any,
     return result
 
 
-def fly_spec(spec_dict: dict[str, Any], flyers: Flyers | None = None) -> dict[str, Any]:
-    """Fly one spec (as a dict, so it pickles plainly); return its result dict."""
+def fly_spec(spec_dict: dict[str, Any], flyers: Flyers | None = None,
+             branch: Callable[[Any], None] | None = None) -> dict[str, Any]:  # fmt: skip
+    """Fly one spec (as a dict, so it pickles plainly); return its result dict. ``branch``:
+    a scheduled flight's branch point (``codrone.sim.flight.SimFlight``; the family's)."""
     from codrone.sim.threads import single_threaded
 
     single_threaded()  # one flight per core: no thread oversubscription
@@ -201,9 +211,11 @@ def fly_spec(spec_dict: dict[str, Any], flyers: Flyers | None = None) -> dict[st
     flyers = flyers or default_flyers()
     start = time.perf_counter()
     if "scheduler" in spec.fly_keywords():
-        result = _fly_scheduled(spec, world, control, flyers.scheduled)
+        result = _fly_scheduled(spec, world, control, flyers.scheduled, branch)
         result["wall_s"] = time.perf_counter() - start
         return result
+    if branch is not None:
+        raise ValueError(f"{spec.method}: only a scheduled flight has a branch point")
     policy = TimedPolicy(_policy(spec, world), spec.timeline)
     options = {k: v for k, v in spec.fly_keywords().items() if k not in BUILD_KEYWORDS}
     record = flyers.plain(world, policy, control, time_limit_s=spec.time_limit_s,

@@ -34,28 +34,36 @@ class RunSummary:
     flight_wall_s: list[float] = field(default_factory=list)
 
 
-def _job(spec_dict: dict[str, Any]) -> dict[str, Any]:
-    """A worker's unit: fly one spec; an exception comes back as data, not a dead pool."""
+def _job(specs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A worker's unit: fly one family of specs (codrone.paper_eval.family; most are of
+    one); an exception comes back as data, not a dead pool."""
+    if len(specs) > 1:
+        from codrone.paper_eval.family import fly_family
+
+        return fly_family(specs)
     from codrone.paper_eval.flight import fly_spec
 
     try:
-        return {"spec": spec_dict, "result": fly_spec(spec_dict)}
+        return [{"spec": specs[0], "result": fly_spec(specs[0])}]
     except Exception as exc:
-        return {"spec": spec_dict, "error": f"{type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc()}  # fmt: skip
+        return [{"spec": specs[0], "error": f"{type(exc).__name__}: {exc}",
+                 "traceback": traceback.format_exc()}]  # fmt: skip
 
 
-def _local(jobs: list[dict[str, Any]], workers: int) -> Iterator[dict[str, Any]]:
+def _local(jobs: list[list[dict[str, Any]]], workers: int) -> Iterator[list[dict[str, Any]]]:
     if workers <= 1:
         for job in jobs:
             yield _job(job)
         return
-    # spawn: no forked PyBullet or torch state; one flight per task keeps memory flat.
+    # spawn: no PyBullet or torch state forked from this process (a family forks its own
+    # worker, codrone.paper_eval.family); a fresh worker every 20 tasks keeps memory flat.
     with mp.get_context("spawn").Pool(workers, maxtasksperchild=20) as pool:
         yield from pool.imap_unordered(_job, jobs)
 
 
-def _ray(jobs: list[dict[str, Any]], address: str, workers: int) -> Iterator[dict[str, Any]]:
+def _ray(
+    jobs: list[list[dict[str, Any]]], address: str, workers: int
+) -> Iterator[list[dict[str, Any]]]:
     try:
         import ray
     except ImportError:
@@ -85,8 +93,11 @@ def run_flights(
     ray_address: str | None = None,
     progress: bool = True,
     limit: int | None = None,
+    share_prefixes: bool = True,
 ) -> RunSummary:
-    """Fly every spec whose key is not in ``store`` yet (at most ``limit`` of them)."""
+    """Fly every spec whose key is not in ``store`` yet (at most ``limit`` of them).
+    ``share_prefixes``: fly each family of specs that differ only in their VLM module's
+    sessions as one, up to its first session (codrone.paper_eval.family; not on Ray)."""
     start = time.monotonic()
     version = code_version()
     done = store.keys()
@@ -101,11 +112,17 @@ def run_flights(
     if not pending:
         summary.wall_s = time.monotonic() - start
         return summary
-    results = _ray(pending, ray_address, workers) if ray_address else _local(pending, workers)
+    if share_prefixes and not ray_address:
+        from codrone.paper_eval.family import group_families
+
+        jobs = group_families(pending)
+    else:
+        jobs = [[d] for d in pending]
+    results = _ray(jobs, ray_address, workers) if ray_address else _local(jobs, workers)
     git = git_describe()
     errors_path = store.path.with_name("errors.jsonl")
     with tqdm(total=len(pending), desc="flights", unit="flight", disable=not progress) as bar:
-        for out in results:
+        for out in (out for outs in results for out in outs):
             spec = FlightSpec.from_dict(out["spec"])
             if "error" in out:
                 log.error("flight %s failed: %s", out["spec"], out["error"])

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING
 
@@ -193,6 +194,11 @@ class SimFlight:
     and the schedulers' coins. ``vlm`` (:class:`codrone.sim.vlm.SimVlm`) watches every
     flown decision and, on a trigger, runs a session in simulated time; navigation then
     resumes from rest ("stopped" is not declared during a session).
+
+    ``branch`` is called once with the flight, just before its first VLM session or, if
+    none runs, just before its record: up to there a flight does not depend on what its
+    VLM module does in a session, so flights that differ only in that can share the way
+    there (:mod:`codrone.paper_eval.family` forks the process at this call).
     """
 
     render_on_demand = True  # every flight's SimConfig.render_on_demand (bench "before": off)
@@ -215,6 +221,7 @@ class SimFlight:
         vlm: SimVlm | None = None,
         caa_mode: str = "paper",
         start_world_s: float = 0.0,
+        branch: Callable[[SimFlight], None] | None = None,
     ) -> None:
         if time_limit_s <= 0.0 or decision_hz <= 0.0:
             raise ValueError("time_limit_s and decision_hz must be > 0")
@@ -254,6 +261,7 @@ class SimFlight:
         self.edge, self.fallbacks = 0, 0
         self._last_decision_t = -math.inf
         self.vlm, self.in_session = vlm, False
+        self._branch = branch
         self.rescue_checks: list[tuple[float, float]] = []  # (session end t, distance then)
         self.rescued = 0
         self._wait_for_frame(0.0)
@@ -348,6 +356,7 @@ class SimFlight:
         d = out.decision
         trigger = self.vlm.observe(self.t, d, self.truth.position_ned) if self.vlm else None
         if trigger is not None:
+            self._branch_point()
             self._vlm_session(trigger)
             if self.sim.done:
                 return None
@@ -411,6 +420,11 @@ class SimFlight:
         self.state, self.caa_state = caa.ControlState(), CaaState()
         self.sim.vehicle.set_velocity_body(0.0, 0.0, 0.0, 0.0)
 
+    def _branch_point(self) -> None:
+        branch, self._branch = self._branch, None
+        if branch is not None:
+            branch(self)
+
     def decide_after_session(self, trigger: str | None = None) -> DecisionInfo | None:
         """After a VLM session: wait for a fresh frame; the next decision is the caller's.
         The row says the session ran (``t_flown_s``: when it ended), and which ``trigger``
@@ -421,6 +435,7 @@ class SimFlight:
                             math.inf, True, self.tracker.w_mbit_s, vlm_trigger=trigger)  # fmt: skip
 
     def record(self, policy: str, scheduler: str = "", trace: str = "") -> FlightRecord:
+        self._branch_point()
         e2e_ms = np.array(self.e2e) * 1e3 if self.e2e else np.zeros(1)
         n = max(self.decisions, 1)
         sim = self.sim

@@ -1,0 +1,98 @@
+"""Families of grid flights (codrone.paper_eval.family): flown as one up to the first VLM
+session, each member's result is the one flying it alone gives."""
+
+from dataclasses import replace
+
+import pytest
+
+from codrone.paper_eval import capabilities
+from codrone.paper_eval import flight as paper_flight
+from codrone.paper_eval.config import load_config
+from codrone.paper_eval.family import family_key, fly_family, group_families
+from codrone.paper_eval.flight import fly_spec
+from codrone.paper_eval.grid import expand
+
+# Wall-clock fields: the only ones a shared prefix may change.
+WALL_CLOCK = {"wall_s", "policy_compute_ms", "shared_prefix_wall_s"}
+
+
+def _grid_specs():
+    cfg = load_config()
+    specs, _ = expand(cfg, cfg.grid, capabilities.detect())
+    return specs
+
+
+def _cell(methods, world="medium", seed=105, speed=1.5, seconds=55.0):
+    """``methods``' grid specs at one (world, speed, bw2), on a tuning seed, shortened."""
+    by_method = {s.method: s for s in _grid_specs()
+                 if s.world == world and s.speed_m_s == speed and s.trace in (None, "bw2")
+                 and s.seed == 4100}  # fmt: skip
+    return [replace(by_method[m], seed=seed, time_limit_s=seconds).to_dict() for m in methods]
+
+
+def test_families_are_the_flights_that_differ_only_in_the_vlm_modules_sessions():
+    specs = [s for s in _grid_specs() if s.world == "mixed" and s.speed_m_s == 1.0
+             and s.seed == 4100 and s.trace in (None, "bw1")]  # fmt: skip
+    families = group_families([s.to_dict() for s in specs])
+    shared = sorted(sorted(d["method"] for d in f) for f in families if len(f) > 1)
+    assert shared == [["codrone", "codrone-mappilot", "codrone-novlm"],
+                      ["codrone-paper", "codrone-paper-novlm"]]  # fmt: skip
+    assert sum(len(f) for f in families) == len(specs)
+    codrone = next(s for s in specs if s.method == "codrone")
+    assert family_key(replace(codrone, trace="bw2")) != family_key(codrone)
+    assert family_key(replace(codrone, timeline=True)) is None  # the case study flies alone
+    assert family_key(next(s for s in specs if s.method == "navnet")) is None
+
+
+def _assert_same_as_alone(outs, specs):
+    for out, spec in zip(outs, specs, strict=True):
+        assert out["spec"] == spec and "result" in out, out.get("traceback")
+        alone = fly_spec(spec)
+        got = out["result"]
+        assert {k: v for k, v in got.items() if k not in WALL_CLOCK} == \
+            {k: v for k, v in alone.items() if k not in WALL_CLOCK}, spec["method"]  # fmt: skip
+        assert 0.0 < got["shared_prefix_wall_s"] <= got["wall_s"]
+
+
+def test_a_family_branched_at_its_first_session_matches_its_members_flown_alone():
+    specs = _cell(["codrone", "codrone-novlm"])  # medium 105: depth_blocked fires inside 55 s
+    outs = fly_family(specs)
+    assert [o["result"]["vlm"] for o in outs] == ["standin", "none"]
+    assert all(o["result"]["vlm_sessions"] >= 1 for o in outs)
+    _assert_same_as_alone(outs, specs)
+
+
+def test_a_family_with_no_session_branches_at_its_record():
+    specs = _cell(["codrone-paper", "codrone-paper-novlm"], seconds=6.0)
+    outs = fly_family(specs)
+    assert [o["result"]["vlm_sessions"] for o in outs] == [0, 0]
+    assert [o["result"]["vlm"] for o in outs] == ["standin", "none"]
+    _assert_same_as_alone(outs, specs)
+
+
+def test_a_member_that_fails_after_the_branch_is_reported_and_the_others_land(monkeypatch):
+    real = paper_flight.spec_vlm
+
+    def failing_map_pilot(spec, world):
+        if spec.method == "codrone-mappilot":
+            raise RuntimeError("no map today")
+        return real(spec, world)
+
+    monkeypatch.setattr(paper_flight, "spec_vlm", failing_map_pilot)
+    outs = fly_family(_cell(["codrone", "codrone-mappilot", "codrone-novlm"], seconds=4.0))
+    assert [("result" in o) for o in outs] == [True, False, True]
+    assert "no map today" in outs[1]["error"]
+
+
+def test_a_family_that_fails_before_its_branch_reports_every_member():
+    specs = [dict(d, world="no-such-world") for d in _cell(["codrone", "codrone-novlm"])]
+    outs = fly_family(specs)
+    assert [o["spec"]["method"] for o in outs] == ["codrone", "codrone-novlm"]
+    assert "no-such-world" in outs[0]["error"]
+    assert "its family failed first" in outs[1]["error"]
+
+
+def test_only_a_scheduled_flight_takes_a_branch_point():
+    spec = next(s for s in _grid_specs() if s.method == "navnet")
+    with pytest.raises(ValueError, match="branch point"):
+        fly_spec(replace(spec, time_limit_s=1.0).to_dict(), branch=lambda flight: None)
