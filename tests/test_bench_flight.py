@@ -1,5 +1,7 @@
-"""codrone bench flight: its before / after sides fly the same flight, and the grid count."""
+"""codrone bench flight: its before / after sides fly the same flight, the grid count, and
+the families bench."""
 
+from codrone.bench.families import bench_families, format_families
 from codrone.bench.flight import bench_fly, grid_size, reference_parts
 from navcore.navnet import NavNet
 from sitl_bridge.camera import ForwardCamera
@@ -24,3 +26,12 @@ def test_grid_size_counts_every_method_of_the_paper_config():
     # 8 linked methods x 4 traces + 4 others, x 2 worlds x 6 speeds x 5 seeds, + the case study
     assert g["flights"] == (8 * 4 + 4) * 2 * 6 * 5 + 1
     assert g["sim_s"] == (g["flights"] - 1) * 300.0 + 300.0
+
+
+def test_the_families_bench_flies_each_family_both_ways_and_compares_the_records():
+    out = bench_families(seconds=3.0, families=(("codrone-paper", "codrone-paper-novlm"),),
+                         worlds=("medium",), cases=((101, 1.5),))  # fmt: skip
+    (row,) = out["rows"]
+    assert row["identical"] and row["ends"] == ["time_limit", "time_limit"]
+    assert row["alone_s"] > 0.0 and 0.0 < row["prefix_s"] <= row["family_s"]
+    assert "1 families of <= 3 s" in format_families(out)

@@ -508,6 +508,10 @@ def bench_flight(
 
 
 def format_bench_flight(r: dict[str, Any]) -> str:
+    if "families" in r:
+        from codrone.bench.families import format_families
+
+        return format_families(r["families"])
     if "grid_flights" in r:
         return format_grid_flights(r["grid_flights"], r["workers"])
     rows = [("part", "CPU before", "CPU after", "speedup", "wall before", "wall after",
@@ -566,10 +570,17 @@ def add_bench_flight_arguments(ap: Any) -> None:
     ap.add_argument("--grid-flights", action="store_true",
                     help="only the grid flights before / after (tuning seeds), and the grid "
                          "estimate from them")  # fmt: skip
+    ap.add_argument("--families", action="store_true",
+                    help="only the grid's families flown alone and as one (tuning seeds): "
+                         "what sharing the way to the first VLM session saves")  # fmt: skip
 
 
 def run_args(args: Any) -> dict[str, Any]:
-    if getattr(args, "grid_flights", False):
+    if getattr(args, "families", False):
+        from codrone.bench.families import bench_families
+
+        result = {"families": bench_families(args.seconds)}
+    elif getattr(args, "grid_flights", False):
         result = {"grid_flights": bench_grid_flights(args.seconds), "workers": args.workers}
     else:
         result = bench_flight(args.seed, args.difficulty, args.speed, args.seconds,
