@@ -32,6 +32,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import signal
 import time
 import traceback
 from typing import Any
@@ -93,6 +94,18 @@ def _read_all(fd: int) -> bytes:
     return b"".join(chunks)
 
 
+def _die_with_parent() -> None:
+    """Linux: SIGTERM this process when its parent dies (a pool terminated mid-family),
+    so no member flies on for nobody."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+
+
 class Brancher:
     """The branch point of one family's flight: forks a child per other member."""
 
@@ -112,6 +125,7 @@ class Brancher:
             read_fd, write_fd = os.pipe()
             pid = os.fork()
             if pid == 0:
+                _die_with_parent()
                 os.close(read_fd)
                 self.member, self.is_child, self._pipe = i, True, write_fd
                 self.resumed_at = time.perf_counter()
