@@ -253,6 +253,8 @@ def test_quick_runs_every_method_end_to_end_and_a_second_run_flies_nothing(tmp_p
     head = read_header(out / "RUN.md")
     assert head["flights"] == "11" and head["code_version"] == runs[0]["code_version"]
     assert float(head["wall_min"]) == round(runs[0]["wall_s"] / 60.0, 1)
+    assert float(head["reference_cpu"]) == round(runs[0]["reference_cpu"], 4) > 0.0
+    assert runs[1]["reference_cpu"] is None  # flew nothing, measured nothing
 
 
 def test_ray_flies_the_same_flights_into_the_store(tmp_path, capsys):

@@ -11,7 +11,19 @@ def test_header_sums_the_runs_that_flew_this_code_version(tmp_path):
     append_run(log, wall_s=900.0, flown=5, code_version="old")
     fields = header(read_runs(log), flights=30, git="abc1234", code_version="a")
     assert fields["wall_min"] == 30.0 and fields["flights"] == 30 and fields["git"] == "abc1234"
-    assert fields["cores"] >= 1
+    assert fields["cores"] >= 1 and "reference_cpu" not in fields  # none measured it
+
+
+def test_the_header_gives_the_mean_reference_cpu_of_the_runs_that_measured_it(tmp_path):
+    log = tmp_path / "runs.jsonl"
+    append_run(log, wall_s=60.0, flown=1, code_version="a", reference_cpu=0.1)
+    append_run(log, wall_s=60.0, flown=1, code_version="a", reference_cpu=0.2)
+    append_run(log, wall_s=60.0, flown=1, code_version="a", reference_cpu=None)
+    append_run(log, wall_s=60.0, flown=1, code_version="old", reference_cpu=0.9)
+    fields = header(read_runs(log), flights=3, git="g", code_version="a")
+    assert fields["reference_cpu"] == 0.15
+    write_header(tmp_path / "RUN.md", fields)
+    assert read_header(tmp_path / "RUN.md")["reference_cpu"] == "0.15"
 
 
 def test_the_header_replaces_an_old_one_and_keeps_what_was_written_below(tmp_path):

@@ -89,7 +89,7 @@ def run_paper_cli(args: argparse.Namespace) -> int:
     from codrone.paper_eval.config import ConfigError, load_config
     from codrone.paper_eval.grid import case_study_spec, expand
     from codrone.paper_eval.report import ReportInputs, write_report
-    from codrone.paper_eval.runner import run_flights
+    from codrone.paper_eval.runner import reference_cpu, run_flights
     from codrone.paper_eval.store import ResultStore, code_version, git_describe
 
     if args.workers < 1 or (args.limit is not None and args.limit < 0):
@@ -134,10 +134,18 @@ def run_paper_cli(args: argparse.Namespace) -> int:
             f"{summary.planned} flights planned: {summary.already_stored} already stored, "
             f"{summary.flown} flown, {len(summary.failed)} failed, {summary.wall_s:.0f} s"
         )
+        # This machine's speed, once the flights are done (not counted in wall_s).
+        ref = None
+        if summary.flown:
+            try:
+                ref = reference_cpu()
+            except Exception as exc:  # the figure is an aside: the run's flights are stored
+                log.warning("reference flight failed, no reference_cpu: %s", exc)
         runlog.append_run(out / "runs.jsonl", started_at=started, wall_s=summary.wall_s,
                           flown=summary.flown, already_stored=summary.already_stored,
                           failed=len(summary.failed), where=where, quick=bool(args.quick),
-                          git=git_describe(), code_version=code_version())  # fmt: skip
+                          git=git_describe(), code_version=code_version(),
+                          reference_cpu=ref)  # fmt: skip
     if case is not None and not args.report_only and not args.no_record:
         _record_case_study(case, store, out)
     if args.spot_check:

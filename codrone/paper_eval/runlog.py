@@ -14,6 +14,13 @@ script reads them without parsing prose; what the author wrote below the header 
     cores: 2
     git: 1a2b3c4
     code_version: 0986aed1c593760b
+    reference_cpu: 0.0951
+
+``reference_cpu`` is this machine's speed: CPU s per simulated s of one fixed flight
+(:data:`codrone.paper_eval.runner.REFERENCE_SPEC`) flown after each run's flights, the
+mean over the runs. Virtual machines of one name differ (the first grid's machine flew
+NavNet at about half the CPU a simulated second of a later one's), so a ``wall_min`` is
+read beside it.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 
-HEADER_KEYS = ("wall_min", "flights", "cores", "git", "code_version")
+HEADER_KEYS = ("wall_min", "flights", "cores", "git", "code_version", "reference_cpu")
 
 
 def append_run(path: str | Path, **fields: Any) -> dict[str, Any]:
@@ -67,12 +74,16 @@ def read_runs(path: str | Path) -> list[dict[str, Any]]:
 def header(runs: list[dict[str, Any]], flights: int, git: str, code_version: str) -> dict:
     """RUN.md's header figures for the grid at ``code_version``: the wall time summed over
     the runs that flew flights of it, the flights stored for it, the most cores any of
-    those runs had."""
+    those runs had, and their mean ``reference_cpu`` when they measured it."""
     mine = [r for r in runs if r.get("code_version") == code_version and r.get("flown", 0) > 0]
     wall_s = sum(float(r.get("wall_s", 0.0)) for r in mine)
     cores = max((int(r.get("cores") or 0) for r in mine), default=os.cpu_count() or 0)
-    return {"wall_min": round(wall_s / 60.0, 1), "flights": flights, "cores": cores,
-            "git": git, "code_version": code_version}  # fmt: skip
+    fields: dict[str, Any] = {"wall_min": round(wall_s / 60.0, 1), "flights": flights,
+                              "cores": cores, "git": git, "code_version": code_version}  # fmt: skip
+    refs = [float(r["reference_cpu"]) for r in mine if r.get("reference_cpu") is not None]
+    if refs:
+        fields["reference_cpu"] = round(sum(refs) / len(refs), 4)
+    return fields
 
 
 def write_header(run_md: str | Path, fields: dict[str, Any]) -> Path:
@@ -84,7 +95,7 @@ def write_header(run_md: str | Path, fields: dict[str, Any]) -> Path:
         body.pop(0)
     while body and not body[0].strip():
         body.pop(0)
-    lines = [f"{k}: {fields[k]}" for k in HEADER_KEYS]
+    lines = [f"{k}: {fields[k]}" for k in HEADER_KEYS if k in fields]
     p.write_text("\n".join(lines + [""] + body) + "\n")
     return p
 

@@ -86,6 +86,24 @@ def _ray(
             ray.shutdown()
 
 
+# The machine's speed: NavNet onboard on a tuning world, short, flown in the driver.
+REFERENCE_SPEC = FlightSpec("navnet", "navnet", "mixed", 101, 1.5, 30.0, 10.0,
+                            nav_runtime="onnx")  # fmt: skip
+
+
+def reference_cpu() -> float:
+    """CPU s per simulated s of :data:`REFERENCE_SPEC` in this process, after a short
+    warm-up flight (the imports and model loads are not counted)."""
+    from dataclasses import replace
+
+    from codrone.paper_eval.flight import fly_spec
+
+    fly_spec(replace(REFERENCE_SPEC, time_limit_s=1.0).to_dict())
+    start = time.process_time()
+    result = fly_spec(REFERENCE_SPEC.to_dict())
+    return (time.process_time() - start) / result["duration_s"]
+
+
 def run_flights(
     specs: list[FlightSpec],
     store: ResultStore,
