@@ -320,6 +320,13 @@ def test_the_report_draws_every_figure_once_every_method_has_flights(tmp_path):
     ours = {c["id"]: c for c in json.loads((tmp_path / "claims_ours.json").read_text())}
     assert ours["vs-adadrone-mean"]["ours"] == pytest.approx(60.0)
     assert "## Where our CoDrone stands against each claim" in report
+    # Against itself as the earlier grid: the same verdicts and figures on both sides.
+    again = write_report(replace(inputs, before=str(tmp_path)), store, tmp_path / "again")
+    section = again.read_text().split("## Before / after")[1].split("## Real-time")[0]
+    before, now = (part.split(".")[0] for part in section.split("Claims before: ")[1]
+                   .split(" Now: "))  # fmt: skip
+    assert before == now
+    assert "| medium | adadrone | 3 | 104.0 | 0 | 196.0 | 3 | 104.0 | 0 | 196.0 |" in section
 
 
 def test_claims_compare_cells_and_say_not_measured_when_a_method_is_missing():

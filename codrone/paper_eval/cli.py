@@ -53,6 +53,9 @@ def add_paper_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-limit", type=float, default=None, help="override flight time, s")
     p.add_argument("--nav-runs", type=int, default=50, help="timed runs per NavNet model")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--before", metavar="DIR", default=None,
+                   help="an earlier grid's folder (flights.jsonl, claims.json): the report "
+                        "gets a before / after section against it")  # fmt: skip
     p.add_argument("--fly-alone", action="store_true",
                    help="fly every flight from its start, not sharing the way to the first "
                         "VLM session with the flights that differ only after it")  # fmt: skip
@@ -156,7 +159,7 @@ def run_paper_cli(args: argparse.Namespace) -> int:
     argv = getattr(args, "argv", None) or ["eval", "paper"]
     command = "codrone " + " ".join(shlex.quote(a) for a in argv)
     inputs = ReportInputs(cfg, grid, args.quick, skipped, case_note, command, run_info,
-                          args.nav_runs)  # fmt: skip
+                          args.nav_runs, args.before)  # fmt: skip
     path = write_report(inputs, store, out)
     print(f"report written to {path}")
     _write_run_header(out, store, specs + ([case] if case else []))

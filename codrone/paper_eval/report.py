@@ -33,6 +33,7 @@ class ReportInputs:
     command: str
     run: dict[str, Any] = field(default_factory=dict)
     nav_runs: int = 50
+    before: str | None = None  # an earlier grid's folder, for the before / after section
 
 
 def _fmt(v: Any) -> str:
@@ -144,6 +145,37 @@ def _claims_table(claims: list[Any]) -> pd.DataFrame:
                           "ours": "–" if c.ours is None else f"{c.ours:.3g}",
                           "verdict": f"**{c.verdict}**", "detail": c.detail}
                          for c in claims])  # fmt: skip
+
+
+def _before_after(w: _Writer, folder: str, df: pd.DataFrame, claims: list[Any]) -> None:
+    from codrone.paper_eval.before_after import (
+        BeforeError,
+        claims_side_by_side,
+        load_before,
+        side_by_side,
+        tally,
+    )
+
+    w.h(f"## Before / after: against the grid in `{folder}`")
+    try:
+        before_df, before_claims, version = load_before(folder)
+    except BeforeError as exc:
+        w.p(f"*Not drawn: {exc}.*")
+        return
+    w.p(f"The earlier grid's flights of its code version `{version}` ({len(before_df)} "
+        "flights), its claims judged again by today's rule; methods are matched by name, "
+        "and a name may have meant another method then (its `paper-eval.toml` says). The "
+        "two grids may fly other seeds: other worlds of the same kinds.")  # fmt: skip
+    w.p("")
+    w.p(f"Claims before: {tally([c['verdict_now'] for c in before_claims])}. "
+        f"Now: {tally([c.verdict for c in claims])}.")  # fmt: skip
+    w.p("")
+    w.p(md_table(claims_side_by_side(before_claims, claims)))
+    w.p("Per world and method: flights, mean distance (m), the share of flights that ended "
+        "in a collision, and the mean of the flights' mean e2e latency (ms; scheduled "
+        "methods).")  # fmt: skip
+    w.p("")
+    w.p(md_table(side_by_side(before_df, df)))
 
 
 def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
@@ -398,6 +430,9 @@ def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
         w.p(md_table(_claims_table(ours)))
         tally = pd.Series([c.verdict for c in ours]).value_counts()
         w.p("Tally: " + ", ".join(f"{k} {v}" for k, v in tally.items()) + ".")
+
+    if inputs.before:
+        _before_after(w, inputs.before, df, claims)
 
     spot = out / "spot_check.json"
     w.h("## Real-time spot check")
