@@ -3,6 +3,10 @@ store, local and Ray execution, claims, and the report (with the checked-in --qu
 
 import json
 import math
+import signal
+import subprocess
+import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -255,6 +259,29 @@ def test_quick_runs_every_method_end_to_end_and_a_second_run_flies_nothing(tmp_p
     assert float(head["wall_min"]) == round(runs[0]["wall_s"] / 60.0, 1)
     assert float(head["reference_cpu"]) == round(runs[0]["reference_cpu"], 4) > 0.0
     assert runs[1]["reference_cpu"] is None  # flew nothing, measured nothing
+
+
+def test_a_stopped_run_keeps_its_flights_and_writes_its_line_of_the_run_log(tmp_path):
+    config = tiny_config(tmp_path, seconds=3.0, seeds="4000-4009")
+    out = tmp_path / "stopped"
+    run = subprocess.Popen([sys.executable, "-m", "codrone.cli", "eval", "paper", "--quick",
+                            "--config", str(config), "--out", str(out), "--workers", "1",
+                            "--methods", "navnet", "--no-progress", "--no-record"],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
+    store = out / "flights.jsonl"
+    deadline = time.monotonic() + 120.0  # a bound on a hang, not a timing
+    while not (store.exists() and store.read_text().count("\n") >= 1):
+        assert run.poll() is None and time.monotonic() < deadline, run.stdout.read()
+        time.sleep(0.2)
+    run.send_signal(signal.SIGTERM)
+    text = run.communicate(timeout=120)[0].decode()
+    assert run.returncode == 130, text
+    (line,) = read_runs(out / "runs.jsonl")
+    assert line["interrupted"] is True and line["reference_cpu"] is None
+    stored = len(ResultStore(store).records())
+    assert 1 <= line["flown"] == stored < 11  # ten navnet flights + the case study
+    assert read_header(out / "RUN.md")["flights"] == str(stored)
+    assert not (out / "report.md").exists()
 
 
 def test_ray_flies_the_same_flights_into_the_store(tmp_path, capsys):

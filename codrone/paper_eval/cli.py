@@ -14,10 +14,14 @@ version; the viewer extra; ``--no-record`` skips it).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import logging
 import shlex
+import signal
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -123,9 +127,10 @@ def run_paper_cli(args: argparse.Namespace) -> int:
         where = f"Ray {args.ray}" if args.ray else f"{args.workers} local process(es)"
         started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         try:
-            summary = run_flights(specs + ([case] if case else []), store, args.workers,
-                                  args.ray, not args.no_progress, args.limit,
-                                  share_prefixes=not args.fly_alone)  # fmt: skip
+            with _interruptible():
+                summary = run_flights(specs + ([case] if case else []), store, args.workers,
+                                      args.ray, not args.no_progress, args.limit,
+                                      share_prefixes=not args.fly_alone)  # fmt: skip
         except RuntimeError as exc:
             log.error("%s", exc)
             return 2
@@ -139,7 +144,7 @@ def run_paper_cli(args: argparse.Namespace) -> int:
         )
         # This machine's speed, once the flights are done (not counted in wall_s).
         ref = None
-        if summary.flown:
+        if summary.flown and not summary.interrupted:
             try:
                 ref = reference_cpu()
             except Exception as exc:  # the figure is an aside: the run's flights are stored
@@ -148,7 +153,10 @@ def run_paper_cli(args: argparse.Namespace) -> int:
                           flown=summary.flown, already_stored=summary.already_stored,
                           failed=len(summary.failed), where=where, quick=bool(args.quick),
                           git=git_describe(), code_version=code_version(),
-                          reference_cpu=ref)  # fmt: skip
+                          reference_cpu=ref, interrupted=summary.interrupted)  # fmt: skip
+        if summary.interrupted:  # the run's line and RUN.md's header, then out: no report
+            _write_run_header(out, store, specs + ([case] if case else []))
+            return 130
     if case is not None and not args.report_only and not args.no_record:
         _record_case_study(case, store, out)
     if args.spot_check:
@@ -164,6 +172,25 @@ def run_paper_cli(args: argparse.Namespace) -> int:
     print(f"report written to {path}")
     _write_run_header(out, store, specs + ([case] if case else []))
     return 1 if run_info.get("failed") else 0
+
+
+@contextlib.contextmanager
+def _interruptible() -> Iterator[None]:
+    """Inside: SIGTERM and SIGINT raise KeyboardInterrupt (SIGINT too when this process
+    was started with it ignored, as a shell's ``cmd &`` does), so a stopped run still
+    writes its line of the run log; after: the handlers it had."""
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def _write_run_header(out: Path, store: Any, specs: list) -> None:

@@ -4,7 +4,8 @@ Every ``codrone eval paper`` that flies appends one JSON line to ``runs.jsonl`` 
 store: when it started and ended, its wall time, how many flights it flew and found
 stored, the processes and cores, the git commit and the code version. A grid flown in
 several runs (the store resumes) has several lines; its wall time is their sum over the
-runs that flew this code version.
+runs that flew this code version. A run stopped by Ctrl-C or SIGTERM writes its line too
+(``interrupted``: true; the flights that landed are in the store) and exits 130.
 
 :func:`write_header` puts the figures on RUN.md's first lines, ``key: value`` each, so a
 script reads them without parsing prose; what the author wrote below the header is kept:

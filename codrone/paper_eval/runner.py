@@ -32,6 +32,7 @@ class RunSummary:
     failed: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
     flight_wall_s: list[float] = field(default_factory=list)
+    interrupted: bool = False  # stopped by Ctrl-C or SIGTERM; the flights stored stay
 
 
 def _job(specs: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -137,24 +138,36 @@ def run_flights(
     else:
         jobs = [[d] for d in pending]
     results = _ray(jobs, ray_address, workers) if ray_address else _local(jobs, workers)
-    git = git_describe()
-    errors_path = store.path.with_name("errors.jsonl")
-    with tqdm(total=len(pending), desc="flights", unit="flight", disable=not progress) as bar:
-        for out in (out for outs in results for out in outs):
-            spec = FlightSpec.from_dict(out["spec"])
-            if "error" in out:
-                log.error("flight %s failed: %s", out["spec"], out["error"])
-                summary.failed.append(out)
-                with errors_path.open("a") as fh:
-                    fh.write(json.dumps({**out, "code_version": version}) + "\n")
-            else:
-                result = out["result"]
-                store.append({"key": flight_key(spec, version), "code_version": version,
-                              "git": git, "spec": spec.to_dict(), "result": result,
-                              "wall_s": result.get("wall_s"),
-                              "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})  # fmt: skip
-                summary.flown += 1
-                summary.flight_wall_s.append(float(result.get("wall_s") or 0.0))
-            bar.update()
+    try:
+        with tqdm(total=len(pending), desc="flights", unit="flight",
+                  disable=not progress) as bar:  # fmt: skip
+            _store_results(results, store, summary, version, bar)
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM through the CLI: what landed stays
+        summary.interrupted = True
+        log.warning("interrupted: %d flights flown and stored; the next run flies the rest",
+                    summary.flown)  # fmt: skip
     summary.wall_s = time.monotonic() - start
     return summary
+
+
+def _store_results(results: Iterator[list[dict[str, Any]]], store: ResultStore,
+                   summary: RunSummary, version: str, bar: Any) -> None:  # fmt: skip
+    """Append each finished flight to the store as it lands; log and keep each error."""
+    git = git_describe()
+    errors_path = store.path.with_name("errors.jsonl")
+    for out in (out for outs in results for out in outs):
+        spec = FlightSpec.from_dict(out["spec"])
+        if "error" in out:
+            log.error("flight %s failed: %s", out["spec"], out["error"])
+            summary.failed.append(out)
+            with errors_path.open("a") as fh:
+                fh.write(json.dumps({**out, "code_version": version}) + "\n")
+        else:
+            result = out["result"]
+            store.append({"key": flight_key(spec, version), "code_version": version,
+                          "git": git, "spec": spec.to_dict(), "result": result,
+                          "wall_s": result.get("wall_s"),
+                          "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})  # fmt: skip
+            summary.flown += 1
+            summary.flight_wall_s.append(float(result.get("wall_s") or 0.0))
+        bar.update()
