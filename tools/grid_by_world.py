@@ -111,6 +111,23 @@ def summary(records: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+def _shared_prefixes(records: list[dict[str, Any]]) -> tuple[int, float] | None:
+    """(families, wall s saved) of the families among ``records``: a family of n flights
+    that shared a prefix of p s ran it once instead of n times."""
+    from codrone.paper_eval.family import family_key
+    from codrone.paper_eval.grid import FlightSpec
+
+    prefixes: dict[str, list[float]] = collections.defaultdict(list)
+    for rec in records:
+        p = rec["result"].get("shared_prefix_wall_s")
+        if p is not None:
+            prefixes[str(family_key(FlightSpec.from_dict(rec["spec"])))].append(float(p))
+    families = [ps for ps in prefixes.values() if len(ps) > 1]
+    if not families:
+        return None
+    return len(families), sum(ps[0] * (len(ps) - 1) for ps in families)
+
+
 def cost(records: list[dict[str, Any]], exclude: tuple[str, str] | None, workers: int) -> list[str]:
     def inside(rec: dict[str, Any]) -> bool:
         return exclude is not None and exclude[0] <= rec["finished_at"][11:19] <= exclude[1]
@@ -131,6 +148,12 @@ def cost(records: list[dict[str, Any]], exclude: tuple[str, str] | None, workers
     out += ["", f"{len(records)} flights: Σ wall {wall:.0f} s, {sim:.0f} simulated s, "
                 f"{wall / sim:.4f} s of wall per simulated s, {wall / len(records):.1f} s per "
                 f"flight; {wall / workers / 60:.1f} min on {workers} workers."]  # fmt: skip
+    shared = _shared_prefixes(records)
+    if shared:
+        out.append(f"Families flown as one (codrone.paper_eval.family): {shared[0]} of them "
+                   f"shared {shared[1]:.0f} s of flight wall: Σ wall as flown "
+                   f"{wall - shared[1]:.0f} s, {(wall - shared[1]) / workers / 60:.1f} min on "
+                   f"{workers} workers (each flight's wall_s is its cost alone).")  # fmt: skip
     if exclude is not None:
         est = 0.0
         for rec in records:

@@ -1,0 +1,26 @@
+"""tools/grid_by_world.py --cost: flight wall against simulated time, and what families
+flown as one shared."""
+
+from tests.tool_module import load_tool
+
+grid_by_world = load_tool("grid_by_world")
+
+
+def _rec(method, wall, prefix=None, trace="bw2"):
+    options = {"scheduler": "a2c", "vlm": "hover" if method.endswith("novlm") else "standin"}
+    spec = {"method": method, "policy": "navnet", "world": "mixed", "seed": 4100,
+            "speed_m_s": 1.0, "time_limit_s": 300.0, "decision_hz": 10.0, "trace": trace,
+            "options": options, "timeline": False, "nav_runtime": "onnx"}
+    result = {"duration_s": 100.0, "distance_m": 50.0, "end_reason": "time_limit"}
+    if prefix is not None:
+        result["shared_prefix_wall_s"] = prefix
+    return {"spec": spec, "result": result, "wall_s": wall, "finished_at": "2026-12-24T21:00:00"}
+
+
+def test_cost_counts_what_each_family_shared_once():
+    records = [_rec("codrone", 10.0, prefix=4.0), _rec("codrone-novlm", 9.0, prefix=4.0),
+               _rec("codrone", 8.0, trace="bw1"), _rec("codrone-novlm", 8.0, trace="bw1")]
+    lines = grid_by_world.cost(records, None, workers=1)
+    assert any(line.startswith("4 flights: Σ wall 35 s") for line in lines)
+    (shared,) = [line for line in lines if line.startswith("Families")]
+    assert "1 of them shared 4 s" in shared and "Σ wall as flown 31 s" in shared
