@@ -13,6 +13,7 @@ from codrone.training.depth_corpus import (
     CORPUS_SEEDS,
     EVALUATION_SEED_CEILING,
     SHAPES,
+    VARIETIES,
     CorpusConfig,
     corpus_world,
     random_colour,
@@ -173,7 +174,7 @@ def test_off_ground_marks_obstacles_never_the_flat_ground():
 
 def test_corpus_variety_2_is_denser_and_raises_boxes():
     with pytest.raises(ValueError, match="variety"):
-        CorpusConfig(variety=4)
+        CorpusConfig(variety=max(VARIETIES) + 1)
     dense = CorpusConfig.dense()
     assert dense.variety == 2 and dense.min_shapes == 3 and dense.max_shapes == 12
 
