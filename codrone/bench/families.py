@@ -16,11 +16,11 @@ import time
 from dataclasses import replace
 from typing import Any
 
-from codrone.bench.flight import GRID_CASES, GRID_WORLDS, _same
+from codrone.bench.grid_cases import GRID_CASES, GRID_WORLDS, WALL_FIELDS, same_record
 
 FAMILIES = (("codrone", "codrone-novlm", "codrone-mappilot"),
             ("codrone-paper", "codrone-paper-novlm"))  # fmt: skip
-_WALL_FIELDS = ("policy_compute_ms", "wall_s", "shared_prefix_wall_s")
+_WALL_FIELDS = (*WALL_FIELDS, "shared_prefix_wall_s")
 
 
 def bench_families(
@@ -53,7 +53,7 @@ def bench_families(
                 outs = fly_family(dicts)
                 family_s = time.perf_counter() - start
                 results = [o.get("result") for o in outs]
-                same = all(r is not None and _same(_strip(r), _strip(a))
+                same = all(r is not None and same_record(_strip(r), _strip(a))
                            for r, a in zip(results, alone, strict=True))  # fmt: skip
                 rows.append({"family": members[0], "world": world, "seed": seed,
                              "speed_m_s": speed, "alone_s": alone_s, "family_s": family_s,

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from codrone.bench.grid_cases import GRID_CASES, GRID_METHODS, GRID_WORLDS, WALL_FIELDS, same_record
 from codrone.sim.flight import SimFlight
 from navcore.latency import BandwidthTrace
 from navcore.navnet import NavNet, preprocess
@@ -383,15 +384,6 @@ def bench_runtimes(
             "end_reason": {k: v["end_reason"] for k, v in last.items()}}  # fmt: skip
 
 
-# Grid flights for the before / after comparison: tuning worlds (seeds 100-110 only the
-# scheduler's training draws from), never the held-out evaluation seeds; fixed before any
-# flight was timed.
-GRID_METHODS = ("navnet", "codrone", "codrone-paper", "offload", "oracle-steer")
-GRID_WORLDS = ("mixed", "medium")
-GRID_CASES = ((101, 1.5), (106, 2.5))  # (world seed, speed m/s)
-_WALL_FIELDS = ("policy_compute_ms", "wall_s")
-
-
 def bench_grid_flights(
     seconds: float = 60.0,
     methods: tuple[str, ...] = GRID_METHODS,
@@ -421,27 +413,18 @@ def bench_grid_flights(
                 with reference_parts():
                     cb, _, rb = _timed(lambda d=spec_dict: fly_spec(d))
                 ca, _, ra = _timed(lambda d=spec_dict: fly_spec(d))
-                rb, ra = ({k: v for k, v in r.items() if k not in _WALL_FIELDS} for r in (rb, ra))
+                rb, ra = ({k: v for k, v in r.items() if k not in WALL_FIELDS} for r in (rb, ra))
                 cpu["before"] += cb
                 cpu["after"] += ca
                 sim_s += ra["duration_s"]
                 flights.append({"method": method, "world": world, "seed": seed,
-                                "speed_m_s": speed, "identical": _same(rb, ra),
+                                "speed_m_s": speed, "identical": same_record(rb, ra),
                                 "distance_m": ra["distance_m"], "end_reason": ra["end_reason"],
                                 "decisions": ra["decisions"], "cpu_before_s": cb,
                                 "cpu_after_s": ca})  # fmt: skip
     return {"flights": flights, "sim_s": sim_s, "cpu_before": cpu["before"] / sim_s,
             "cpu_after": cpu["after"] / sim_s, "speedup": cpu["before"] / cpu["after"],
             "identical": all(f["identical"] for f in flights), "seconds": seconds}  # fmt: skip
-
-
-def _same(a: Any, b: Any) -> bool:
-    """Equal field for field (NaN equal to NaN: an empty flight's QoN)."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
-    return bool(a == b or (a != a and b != b))
 
 
 def format_grid_flights(r: dict[str, Any], workers: int, config_path: str | None = None) -> str:
