@@ -82,7 +82,3 @@ def claims_side_by_side(before: list[dict[str, Any]], now: list[Any]) -> pd.Data
     rows += [{"claim": i, "before": v, "now": "–"} for i, v in then.items()
              if i not in {c.id for c in now}]  # fmt: skip
     return pd.DataFrame(rows)
-
-
-def tally(verdicts: list[str]) -> str:
-    return ", ".join(f"{k} {v}" for k, v in Counter(verdicts).most_common())

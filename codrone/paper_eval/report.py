@@ -147,13 +147,17 @@ def _claims_table(claims: list[Any]) -> pd.DataFrame:
                          for c in claims])  # fmt: skip
 
 
+def _tally(verdicts: list[str]) -> str:
+    """``holds 7, fails 5, …``: each verdict with its count, the commonest first."""
+    return ", ".join(f"{k} {v}" for k, v in pd.Series(verdicts).value_counts().items())
+
+
 def _before_after(w: _Writer, folder: str, df: pd.DataFrame, claims: list[Any]) -> None:
     from codrone.paper_eval.before_after import (
         BeforeError,
         claims_side_by_side,
         load_before,
         side_by_side,
-        tally,
     )
 
     w.h(f"## Before / after: against the grid in `{folder}`")
@@ -167,8 +171,8 @@ def _before_after(w: _Writer, folder: str, df: pd.DataFrame, claims: list[Any]) 
         "and a name may have meant another method then (its `paper-eval.toml` says). The "
         "two grids may fly other seeds: other worlds of the same kinds.")  # fmt: skip
     w.p("")
-    w.p(f"Claims before: {tally([c['verdict_now'] for c in before_claims])}. "
-        f"Now: {tally([c.verdict for c in claims])}.")  # fmt: skip
+    w.p(f"Claims before: {_tally([c['verdict_now'] for c in before_claims])}. "
+        f"Now: {_tally([c.verdict for c in claims])}.")  # fmt: skip
     w.p("")
     w.p(md_table(claims_side_by_side(before_claims, claims)))
     w.p("Per world and method: flights, mean distance (m), the share of flights that ended "
@@ -405,9 +409,8 @@ def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
     w.p(f"Judged on `{roles['codrone']}` (CoDrone) and `{roles['codrone-novlm']}` (CoDrone "
         "w/o VLM).")
     w.p(md_table(_claims_table(claims)))
-    counts = pd.Series([c.verdict for c in claims]).value_counts()
     w.p(
-        "Tally: " + ", ".join(f"{k} {v}" for k, v in counts.items()) + ". A share of 1.0 means "
+        "Tally: " + _tally([c.verdict for c in claims]) + ". A share of 1.0 means "
         "the comparison went the paper's way in every (world, speed or trace, statistic) cell; "
         "a gain claim holds when ours reaches at least half the paper's magnitude, and is "
         "\"weaker than the paper\" when it is positive but smaller (the ratio is in its "
@@ -428,8 +431,7 @@ def write_report(inputs: ReportInputs, store: ResultStore, out: Path) -> Path:
             f"`{ours_roles['codrone-novlm']}` in its ablation's: not the paper's design, so "
             "not a verdict on the paper.")
         w.p(md_table(_claims_table(ours)))
-        tally = pd.Series([c.verdict for c in ours]).value_counts()
-        w.p("Tally: " + ", ".join(f"{k} {v}" for k, v in tally.items()) + ".")
+        w.p("Tally: " + _tally([c.verdict for c in ours]) + ".")
 
     if inputs.before:
         _before_after(w, inputs.before, df, claims)
