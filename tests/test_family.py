@@ -96,3 +96,70 @@ def test_only_a_scheduled_flight_takes_a_branch_point():
     spec = next(s for s in _grid_specs() if s.method == "navnet")
     with pytest.raises(ValueError, match="branch point"):
         fly_spec(replace(spec, time_limit_s=1.0).to_dict(), branch=lambda flight: None)
+
+
+# A child of a family inherits its parent's onnxruntime sessions, whose pool threads it
+# does not have: destroying one there waits forever (a grid run hung on it). The script
+# builds sessions as finished flights leave them (garbage in cycles) and one still held,
+# forks, and in the child drops the held one and collects: the child must exit.
+_FORK_AFTER_SESSIONS = """
+import gc, os, time
+import numpy as np
+from edge.depth.registry import make_backend
+from codrone.paper_eval import family
+
+gc.disable()  # the cycles stay garbage until the child collects them
+
+class Flight:
+    pass
+
+for _ in range(3):
+    f = Flight()
+    f.depth = make_backend("standin:edge/weights/standin_depth_broad2.onnx")
+    f.depth.estimate([np.zeros((120, 160, 3), np.uint8)], None)
+    f.itself = f
+    del f
+held = make_backend("standin:edge/weights/standin_depth_broad2.onnx")
+held.estimate([np.zeros((120, 160, 3), np.uint8)], None)
+time.sleep(0.5)  # past onnxruntime's spinning: its pool threads wait on their condvars
+pid = os.fork()
+if pid == 0:
+    family._keep_inherited()
+    del held
+    gc.collect()
+    os._exit(0)
+os.waitpid(pid, 0)
+print("child exited")
+"""
+
+
+def test_a_child_never_destroys_the_onnxruntime_sessions_it_inherited():
+    import subprocess
+    import sys
+
+    from codrone.paper_eval.store import ROOT
+
+    run = subprocess.run([sys.executable, "-c", _FORK_AFTER_SESSIONS], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert "child exited" in run.stdout
+
+
+def test_a_member_process_that_never_answers_is_killed_and_reported():
+    import os
+    import time
+
+    from codrone.paper_eval.family import Brancher
+
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # a member that hangs, its pipe open
+        os.close(read_fd)
+        time.sleep(60)
+        os._exit(0)
+    os.close(write_fd)
+    out = Brancher._receive(pid, read_fd, {"method": "codrone"}, timeout_s=0.2)
+    assert out["spec"] == {"method": "codrone"}
+    assert "killed" in out["error"] and "0.2 s" in out["error"]
+    with pytest.raises(ChildProcessError):  # reaped: no child left behind
+        os.waitpid(pid, os.WNOHANG)

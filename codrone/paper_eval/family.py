@@ -20,18 +20,26 @@ member would have cost alone (the shared prefix's wall plus its own tail's);
 the flights' code version (:func:`codrone.paper_eval.store.code_version`): it changes how
 a flight is flown, not what it records.
 
-``os.fork`` after PyBullet, onnxruntime and the BLAS pools are up is safe here because a
-flight process runs one thread that works (the pools are capped at one thread and idle
-between calls) and no session's event loop exists yet at the branch point. The pool's
-spawned workers run families; Ray's workers run threads of their own, so the Ray path
-flies every member alone.
+``os.fork`` after PyBullet, onnxruntime and the BLAS pools are up: a flight process runs
+one thread that works and no session's event loop exists yet at the branch point, but
+onnxruntime sessions made with its default thread count (the depth network's) own idle
+pool threads, which the child does not have. Destroying such a session in the child waits
+on a condition variable its parent's pool thread was waiting on at the fork: forever
+(seen in a grid run: a finished flight's session, collected as garbage in the child).
+So the child never destroys what it inherited (:func:`_keep_inherited`) and ends with
+``os._exit``; and the parent gives up on a child that sends nothing for
+:data:`CHILD_TIMEOUT_S` (the member is then an error, flown again by the next run). The
+pool's spawned workers run families; Ray's workers run threads of their own, so the Ray
+path flies every member alone.
 """
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import pickle
+import select
 import signal
 import time
 import traceback
@@ -42,6 +50,13 @@ from codrone.paper_eval.grid import FlightSpec
 # The options in which the members of a family differ: what the VLM module does in a
 # session. Everything else (the invocation triggers included) is the same flight.
 BRANCH_OPTIONS = ("vlm", "vlm_pilot")
+
+# How long the parent waits for a member's process to send its result. A 300 s member
+# costs about a minute of wall here; this bound is for a child that will never answer.
+CHILD_TIMEOUT_S = 3600.0
+
+# What a child inherited and must never destroy (see the module's docstring).
+_INHERITED: list[Any] = []
 
 
 def family_key(spec: FlightSpec) -> str | None:
@@ -87,11 +102,26 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[written:]
 
 
-def _read_all(fd: int) -> bytes:
+def _read_all(fd: int, timeout_s: float | None = None) -> bytes:
+    """Everything written to ``fd`` until its writer closes it; TimeoutError when nothing
+    arrives for ``timeout_s``."""
     chunks = []
-    while chunk := os.read(fd, 1 << 16):
+    while True:
+        if timeout_s is not None and not select.select([fd], [], [], timeout_s)[0]:
+            raise TimeoutError(f"nothing from the member's process for {timeout_s:g} s")
+        chunk = os.read(fd, 1 << 16)
+        if not chunk:
+            return b"".join(chunks)
         chunks.append(chunk)
-    return b"".join(chunks)
+
+
+def _keep_inherited() -> None:
+    """In a child just forked: keep every object of the parent's alive for the child's
+    life. The cyclic collector leaves them alone (``gc.freeze``) and the onnxruntime
+    sessions among them are held here, so neither a collection nor a dropped reference
+    runs a destructor that waits on the parent's threads."""
+    _INHERITED.extend(o for o in gc.get_objects() if type(o).__name__ == "InferenceSession")
+    gc.freeze()  # after the search: get_objects() does not list the frozen
 
 
 def _die_with_parent() -> None:
@@ -126,6 +156,7 @@ class Brancher:
             pid = os.fork()
             if pid == 0:
                 _die_with_parent()
+                _keep_inherited()
                 os.close(read_fd)
                 self.member, self.is_child, self._pipe = i, True, write_fd
                 self.resumed_at = time.perf_counter()
@@ -153,9 +184,15 @@ class Brancher:
         return mine
 
     @staticmethod
-    def _receive(pid: int, fd: int, spec: dict[str, Any]) -> dict[str, Any]:
+    def _receive(pid: int, fd: int, spec: dict[str, Any],
+                 timeout_s: float = CHILD_TIMEOUT_S) -> dict[str, Any]:  # fmt: skip
         try:
-            data = _read_all(fd)
+            data = _read_all(fd, timeout_s)
+        except TimeoutError as exc:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            return {"spec": spec, "error": f"the member's process was killed: {exc}",
+                    "traceback": ""}  # fmt: skip
         finally:
             os.close(fd)
         _, status = os.waitpid(pid, 0)
