@@ -128,8 +128,14 @@ if pid == 0:
     del held
     gc.collect()
     os._exit(0)
-os.waitpid(pid, 0)
-print("child exited")
+for _ in range(300):  # 30 s, then kill it: a failing test leaves no hung process behind
+    if os.waitpid(pid, os.WNOHANG)[0]:
+        print("child exited")
+        break
+    time.sleep(0.1)
+else:
+    os.kill(pid, 9)
+    print("child hung")
 """
 
 

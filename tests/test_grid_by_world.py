@@ -24,3 +24,13 @@ def test_cost_counts_what_each_family_shared_once():
     assert any(line.startswith("4 flights: Σ wall 35 s") for line in lines)
     (shared,) = [line for line in lines if line.startswith("Families")]
     assert "1 of them shared 4 s" in shared and "Σ wall as flown 31 s" in shared
+
+
+def test_collisions_counts_per_km_and_the_kinds_hit():
+    hit = _rec("codrone", 10.0)
+    hit["result"].update(end_reason="collision", end_obstacle_kind="wire", distance_m=150.0,
+                         depth_by_near={"novel": [3, 30], "seen": [0, 70]})
+    lines = grid_by_world.collisions([hit, _rec("codrone", 10.0)])
+    assert "| mixed | 4100 | codrone | 2 | 100.0 | 1 | 5.00 | wire 1 |" in lines
+    assert "| mixed | all | codrone | 2 | 100.0 | 1 | 5.00 | wire 1 |" in lines
+    assert "| mixed | codrone | novel | 3 | 30 | 10.00 |" in lines

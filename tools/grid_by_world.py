@@ -6,6 +6,7 @@ worlds; this shows which obstacle on which world decides each of them.
     python tools/grid_by_world.py STORE --code-version 0986aed1c593760b --speeds 1.5 2
     python tools/grid_by_world.py STORE --summary     # per world: each method's distances
     python tools/grid_by_world.py STORE --cost --exclude 01:54:00 02:28:30
+    python tools/grid_by_world.py STORE --collisions --worlds mixed   # what each flight hit
 
 Default: one markdown table per world: a row per method, a column per speed, each cell
 "mean distance m (how the flights ended: t time limit, c collision, s stopped, o other)"
@@ -15,7 +16,11 @@ sessions, and its mean distance per trace. `--cost`: per method and world, the s
 per-flight wall time against the simulated time (the case study included); with
 `--exclude START END` (UTC times of day a flight finished in, e.g. while something else
 shared the cores) it also costs those flights at their method and world's rate outside
-the window and prints the grid's wall time on that many workers.
+the window and prints the grid's wall time on that many workers. `--collisions`: per
+(world, seed) and method, and per world and method (seed "all"), the flights, mean
+distance, collisions, collisions per km flown and the obstacle kinds hit; then per world
+and method the decisions that asked for depth within 10 m of each obstacle class (the
+records' `depth_by_near`).
 """
 
 from __future__ import annotations
@@ -111,6 +116,36 @@ def summary(records: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+def collisions(records: list[dict[str, Any]]) -> list[str]:
+    by: dict[tuple, list[dict[str, Any]]] = collections.defaultdict(list)
+    for rec in records:
+        spec = rec["spec"]
+        by[(spec["world"], str(spec["seed"]), spec["method"])].append(rec["result"])
+        by[(spec["world"], "all", spec["method"])].append(rec["result"])  # sorts last
+    out = ["| world | seed | method | flights | mean m | collisions | per km | kinds hit |",
+           "| --- |" + " --- |" * 7]  # fmt: skip
+    for (world, seed, method), res in sorted(by.items()):
+        hit = [r for r in res if r["end_reason"] == "collision"]
+        km = sum(r["distance_m"] for r in res) / 1000.0
+        kinds = collections.Counter(r.get("end_obstacle_kind") or "?" for r in hit)
+        out.append(f"| {world} | {seed} | {method} | {len(res)} | "
+                   f"{_mean([r['distance_m'] for r in res]):.1f} | {len(hit)} | "
+                   f"{len(hit) / km if km else 0.0:.2f} | "
+                   + ", ".join(f"{k} {n}" for k, n in kinds.most_common()) + " |")  # fmt: skip
+    near: dict[tuple, list[int]] = collections.defaultdict(lambda: [0, 0])
+    for rec in records:
+        for cls, (asked, n) in (rec["result"].get("depth_by_near") or {}).items():
+            cell = near[(rec["spec"]["world"], rec["spec"]["method"], cls)]
+            cell[0] += asked
+            cell[1] += n
+    if near:
+        out += ["", "| world | method | near | asked for depth | decisions | share % |",
+                "| --- |" + " --- |" * 5]  # fmt: skip
+        out += [f"| {w} | {m} | {c} | {a} | {n} | {100.0 * a / n if n else 0.0:.2f} |"
+                for (w, m, c), (a, n) in sorted(near.items())]  # fmt: skip
+    return out
+
+
 def _shared_prefixes(records: list[dict[str, Any]]) -> tuple[int, float] | None:
     """(families, wall s saved) of the families among ``records``: a family of n flights
     that shared a prefix of p s ran it once instead of n times."""
@@ -180,6 +215,9 @@ def main() -> int:
     ap.add_argument("--exclude", nargs=2, metavar=("START", "END"), default=None,
                     help="with --cost: UTC times of day (HH:MM:SS) to cost at the outside rate")
     ap.add_argument("--workers", type=int, default=2, help="with --cost: flights in parallel")
+    ap.add_argument("--collisions", action="store_true",
+                    help="per world, seed and method: collisions, per km, kinds hit; depth near")
+    ap.add_argument("--worlds", nargs="+", default=None, help="only these worlds")
     args = ap.parse_args()
     if not args.store.is_file():
         print(f"no such store: {args.store}", file=sys.stderr)
@@ -187,11 +225,15 @@ def main() -> int:
     records = load(args.store, args.code_version, args.time_limit, case_study=args.cost)
     if args.speeds:
         records = [r for r in records if r["spec"]["speed_m_s"] in args.speeds]
+    if args.worlds:
+        records = [r for r in records if r["spec"]["world"] in args.worlds]
     if not records:
         print("no flights in the store (for that code version and those speeds)", file=sys.stderr)
         return 2
     if args.cost:
         lines = cost(records, tuple(args.exclude) if args.exclude else None, args.workers)
+    elif args.collisions:
+        lines = collisions(records)
     elif args.summary:
         lines = summary(records)
     else:
