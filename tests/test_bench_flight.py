@@ -35,3 +35,12 @@ def test_the_families_bench_flies_each_family_both_ways_and_compares_the_records
     assert row["identical"] and row["ends"] == ["time_limit", "time_limit"]
     assert row["alone_s"] > 0.0 and 0.0 < row["prefix_s"] <= row["family_s"]
     assert "1 families of <= 3 s" in format_families(out)
+
+
+def test_parallel_bench_flies_both_sides_and_compares_their_records():
+    from codrone.bench.parallel import bench_parallel, format_parallel
+
+    r = bench_parallel(seconds=1.0, rounds=1, workers=1)
+    assert len(r["flights"]) == 8 and r["identical"]
+    assert r["wall_before_s"] > 0 and r["wall_after_s"] > 0
+    assert "one depth thread" in format_parallel(r)

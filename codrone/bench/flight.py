@@ -491,6 +491,10 @@ def bench_flight(
 
 
 def format_bench_flight(r: dict[str, Any]) -> str:
+    if "parallel" in r:
+        from codrone.bench.parallel import format_parallel
+
+        return format_parallel(r["parallel"])
     if "families" in r:
         from codrone.bench.families import format_families
 
@@ -556,10 +560,17 @@ def add_bench_flight_arguments(ap: Any) -> None:
     ap.add_argument("--families", action="store_true",
                     help="only the grid's families flown alone and as one (tuning seeds): "
                          "what sharing the way to the first VLM session saves")  # fmt: skip
+    ap.add_argument("--parallel", action="store_true",
+                    help="only the grid's depth-reading flights, --workers at a time, with "
+                         "ONNX Runtime's default pool and with one depth thread")  # fmt: skip
 
 
 def run_args(args: Any) -> dict[str, Any]:
-    if getattr(args, "families", False):
+    if getattr(args, "parallel", False):
+        from codrone.bench.parallel import bench_parallel
+
+        result = {"parallel": bench_parallel(args.seconds, args.rounds, args.workers)}
+    elif getattr(args, "families", False):
         from codrone.bench.families import bench_families
 
         result = {"families": bench_families(args.seconds)}

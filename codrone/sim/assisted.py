@@ -12,6 +12,7 @@ memory lives in the policy: one policy object per flight.
 
 from __future__ import annotations
 
+from codrone.sim import threads
 from edge.depth.base import DepthBackend
 from edge.depth.registry import make_backend
 from navcore.decision import NavDecision
@@ -44,4 +45,4 @@ def navnet_with_depth(spec: str = "standin", navnet=None) -> DepthAssistedPolicy
 
         navnet = NavNetPolicy("gray")
     name = "navnet+gtdepth" if spec == "gt" else "navnet+depth"
-    return DepthAssistedPolicy(navnet, make_backend(spec), name)
+    return DepthAssistedPolicy(navnet, make_backend(spec, threads=threads.DEPTH_THREADS), name)

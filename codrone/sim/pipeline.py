@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from codrone.sim import threads
 from navcore.decision import NavDecision
 from navcore.degage import DegageState, degage
 from navcore.frame import CameraFrame
@@ -102,7 +103,7 @@ class Pipeline:
         if self._depth is None:
             from edge.depth.registry import make_backend
 
-            self._depth = make_backend(self.depth_spec)
+            self._depth = make_backend(self.depth_spec, threads=threads.DEPTH_THREADS)
         return self._depth
 
     def _occupancy(self, rgb: np.ndarray, place: str) -> np.ndarray:

@@ -12,8 +12,8 @@ def make_backend(spec: str, threads: int = 0) -> DepthBackend:
     Runtime), ``hf:MODEL_ID_OR_FOLDER``, ``onnx:FILE.onnx`` or ``gt``.
 
     ``threads`` (> 0): CPU threads for the stand-in (torch's, process-wide, or ONNX
-    Runtime's). Raises DepthBackendError for an unknown spec or a model that cannot be
-    loaded.
+    Runtime's) and for ``onnx:`` models. Raises DepthBackendError for an unknown spec or
+    a model that cannot be loaded.
     """
     kind, _, arg = spec.partition(":")
     # Imported on demand: transformers and onnxruntime are slow to import.
@@ -34,7 +34,7 @@ def make_backend(spec: str, threads: int = 0) -> DepthBackend:
 
         if not arg:
             raise DepthBackendError("onnx backend needs a file: onnx:/path/model.onnx")
-        return OnnxDepthBackend(arg)
+        return OnnxDepthBackend(arg, threads=threads)
     if kind == "gt":
         from edge.depth.ground_truth import GroundTruthDepthBackend
 
