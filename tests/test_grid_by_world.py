@@ -26,6 +26,16 @@ def test_cost_counts_what_each_family_shared_once():
     assert "1 of them shared 4 s" in shared and "Σ wall as flown 31 s" in shared
 
 
+def test_cost_prices_the_renderer_alone_at_a_frame_cost():
+    records = [_rec("codrone", 10.0, prefix=4.0), _rec("codrone-novlm", 10.0, prefix=4.0)]
+    for rec in records:
+        rec["result"]["decisions"] = 6000
+    lines = grid_by_world.cost(records, None, workers=2, frame_ms=2.0)
+    (floor,) = [line for line in lines if line.startswith("The renderer alone")]
+    # 12 000 decisions, 16 of the 20 s of wall flown (4 shared): 9 600 frames x 2 ms / 2
+    assert "12000 decisions (≈ 9600 frames" in floor and "= 0.2 min on 2 workers" in floor
+
+
 def test_collisions_counts_per_km_and_the_kinds_hit():
     hit = _rec("codrone", 10.0)
     hit["result"].update(end_reason="collision", end_obstacle_kind="wire", distance_m=150.0,

@@ -6,6 +6,7 @@ worlds; this shows which obstacle on which world decides each of them.
     python tools/grid_by_world.py STORE --code-version 0986aed1c593760b --speeds 1.5 2
     python tools/grid_by_world.py STORE --summary     # per world: each method's distances
     python tools/grid_by_world.py STORE --cost --exclude 01:54:00 02:28:30
+    python tools/grid_by_world.py STORE --cost --frame-ms 2.5   # the renderer's share alone
     python tools/grid_by_world.py STORE --collisions --worlds mixed   # what each flight hit
 
 Default: one markdown table per world: a row per method, a column per speed, each cell
@@ -16,7 +17,8 @@ sessions, and its mean distance per trace. `--cost`: per method and world, the s
 per-flight wall time against the simulated time (the case study included); with
 `--exclude START END` (UTC times of day a flight finished in, e.g. while something else
 shared the cores) it also costs those flights at their method and world's rate outside
-the window and prints the grid's wall time on that many workers. `--collisions`: per
+the window and prints the grid's wall time on that many workers; with `--frame-ms MS`
+the wall the renderer alone costs (every decision reads a frame). `--collisions`: per
 (world, seed) and method, and per world and method (seed "all"), the flights, mean
 distance, collisions, collisions per km flown and the obstacle kinds hit; then per world
 and method the decisions that asked for depth within 10 m of each obstacle class (the
@@ -163,7 +165,8 @@ def _shared_prefixes(records: list[dict[str, Any]]) -> tuple[int, float] | None:
     return len(families), sum(ps[0] * (len(ps) - 1) for ps in families)
 
 
-def cost(records: list[dict[str, Any]], exclude: tuple[str, str] | None, workers: int) -> list[str]:
+def cost(records: list[dict[str, Any]], exclude: tuple[str, str] | None, workers: int,
+         frame_ms: float | None = None) -> list[str]:  # fmt: skip
     def inside(rec: dict[str, Any]) -> bool:
         return exclude is not None and exclude[0] <= rec["finished_at"][11:19] <= exclude[1]
 
@@ -189,6 +192,15 @@ def cost(records: list[dict[str, Any]], exclude: tuple[str, str] | None, workers
                    f"shared {shared[1]:.0f} s of flight wall: Σ wall as flown "
                    f"{wall - shared[1]:.0f} s, {(wall - shared[1]) / workers / 60:.1f} min on "
                    f"{workers} workers (each flight's wall_s is its cost alone).")  # fmt: skip
+    if frame_ms is not None:
+        # Every decision reads one rendered frame; a family renders its shared prefix once,
+        # so its members' decisions are scaled by the share of wall it flew as one.
+        decisions = sum(r["result"].get("decisions", 0) for r in records)
+        frames = decisions * ((wall - shared[1]) / wall if shared else 1.0)
+        out.append(f"The renderer alone: {decisions} decisions (≈ {frames:.0f} frames rendered "
+                   f"after family sharing) × {frame_ms:g} ms a frame = "
+                   f"{frames * frame_ms / 1e3 / workers / 60:.1f} min on {workers} workers, "
+                   "before any network, physics or control runs.")  # fmt: skip
     if exclude is not None:
         est = 0.0
         for rec in records:
@@ -215,6 +227,9 @@ def main() -> int:
     ap.add_argument("--exclude", nargs=2, metavar=("START", "END"), default=None,
                     help="with --cost: UTC times of day (HH:MM:SS) to cost at the outside rate")
     ap.add_argument("--workers", type=int, default=2, help="with --cost: flights in parallel")
+    ap.add_argument("--frame-ms", type=float, default=None,
+                    help="with --cost: CPU ms a camera frame (codrone bench flight prints it): "
+                         "the wall of the renderer alone")  # fmt: skip
     ap.add_argument("--collisions", action="store_true",
                     help="per world, seed and method: collisions, per km, kinds hit; depth near")
     ap.add_argument("--worlds", nargs="+", default=None, help="only these worlds")
@@ -231,7 +246,8 @@ def main() -> int:
         print("no flights in the store (for that code version and those speeds)", file=sys.stderr)
         return 2
     if args.cost:
-        lines = cost(records, tuple(args.exclude) if args.exclude else None, args.workers)
+        lines = cost(records, tuple(args.exclude) if args.exclude else None, args.workers,
+                     args.frame_ms)  # fmt: skip
     elif args.collisions:
         lines = collisions(records)
     elif args.summary:
