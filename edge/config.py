@@ -29,7 +29,7 @@ class EdgeSettings:
     navnet_weights: str = ""
     depth_backend: str = "standin"
     depth_input_size: int = setting(518, ge=1, le=8192)
-    # 1 on a shared CPU: oversubscribed threads spin (see docs)
+    # torch's and ONNX Runtime's threads; 1 on a shared CPU: oversubscribed threads spin
     torch_threads: int = setting(1, ge=1, le=1024)
     load_timeout_s: float = setting(300.0, gt=0.0, le=86400.0)
     # Limits: request body (bytes), image sides (px), processing time per request (s).

@@ -329,14 +329,16 @@ def load_navigator(settings: EdgeSettings) -> EdgeNavigator:
         if spec.startswith(("hf:", "onnx:")):
             from edge.depth import hf_backend, onnx_backend
 
-            cls = (
-                hf_backend.HFDepthBackend
-                if spec.startswith("hf:")
-                else onnx_backend.OnnxDepthBackend
-            )
-            depth = cls(spec.split(":", 1)[1], input_size=settings.depth_input_size)
+            path, size = spec.split(":", 1)[1], settings.depth_input_size
+            if spec.startswith("hf:"):  # torch: the set_num_threads above
+                depth = hf_backend.HFDepthBackend(path, input_size=size)
+            else:
+                depth = onnx_backend.OnnxDepthBackend(
+                    path, input_size=size, threads=settings.torch_threads
+                )
         else:
-            depth = make_backend(spec)
+            # ONNX Runtime's default pool would take every core, spinning between frames.
+            depth = make_backend(spec, threads=settings.torch_threads)
         if depth.needs_truth:
             raise ValueError("the ground-truth backend is simulator-only; the edge cannot run it")
     control = ControlParams(v_max_m_s=settings.v_max_m_s, alpha=settings.alpha, beta=settings.beta)

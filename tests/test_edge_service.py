@@ -249,3 +249,17 @@ async def test_bench_runs_both_modes_and_stops_by_itself():
         assert run["p99_ms"] >= run["p50_ms"] > 0
         if mode == "unbatched":
             assert run["mean_batch"] == 1.0
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_edges_onnx_depth_runs_on_its_thread_setting(threads):
+    # torch_threads caps ONNX Runtime too: its default pool takes every core and spins.
+    from edge.service import load_navigator
+
+    spec = "standin:edge/weights/standin_depth_broad2.onnx"
+    before = torch.get_num_threads()
+    try:
+        nav = load_navigator(EdgeSettings(depth_backend=spec, torch_threads=threads))
+    finally:
+        torch.set_num_threads(before)  # load_navigator sets it process-wide
+    assert nav.depth.session.get_session_options().intra_op_num_threads == threads
