@@ -49,3 +49,44 @@ def test_a_torn_run_log_line_is_skipped_and_named(tmp_path, caplog):
     assert [r["wall_s"] for r in read_runs(log)] == [1.0, 3.0]
     assert "runs.jsonl:2" in caplog.text and "runs.jsonl:3" in caplog.text
     assert read_runs(tmp_path / "absent.jsonl") == []
+
+
+def test_platform_info_reads_the_cpu_and_its_vector_extensions(tmp_path):
+    from codrone.paper_eval.runlog import platform_info
+
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nmodel name\t: Some CPU 9000\n"
+                       "flags\t\t: fpu sse4_2 avx avx2 fma avx512f\n"
+                       "processor\t: 1\nmodel name\t: Some CPU 9000\nflags\t\t: fpu\n")  # fmt: skip
+    info = platform_info(str(cpuinfo))
+    assert info["cpu"] == "Some CPU 9000"
+    assert info["isa"] == ["avx", "avx2", "fma", "avx512f"]
+    assert {"python", "numpy", "onnxruntime", "torch", "pybullet"} <= info.keys()
+    assert platform_info(str(tmp_path / "none"))["isa"] == []  # no /proc: no extensions
+
+
+def test_runs_of_a_code_version_that_flew_on_another_platform_are_named(tmp_path):
+    from codrone.paper_eval.runlog import other_platforms, platform_info
+
+    log = tmp_path / "runs.jsonl"
+    here = platform_info()
+    append_run(log, wall_s=1.0, flown=3, code_version="a")  # this machine
+    append_run(log, wall_s=1.0, flown=2, code_version="a", platform={"cpu": "elsewhere"})
+    append_run(log, wall_s=1.0, flown=0, code_version="a", platform={"cpu": "found all"})
+    append_run(log, wall_s=1.0, flown=5, code_version="old", platform={"cpu": "elsewhere"})
+    runs = read_runs(log)
+    assert runs[0]["platform"] == here
+    assert [r["flown"] for r in other_platforms(runs, "a", here)] == [2]
+    del runs[1]["platform"]  # a line from before the log had platforms: unknown
+    assert other_platforms(runs, "a", here) == []
+
+
+def test_a_resumed_grid_warns_when_its_store_flew_elsewhere(tmp_path, caplog):
+    from codrone.paper_eval.cli import _warn_other_platforms
+    from codrone.paper_eval.store import code_version
+
+    append_run(tmp_path / "runs.jsonl", wall_s=1.0, flown=91, code_version=code_version(),
+               started_at="2026-12-24T20:50:00Z", platform={"cpu": "another VM"})  # fmt: skip
+    with caplog.at_level("WARNING"):
+        _warn_other_platforms(tmp_path)
+    assert "2026-12-24T20:50:00Z (91 flights) flew on another platform" in caplog.text

@@ -124,6 +124,7 @@ def run_paper_cli(args: argparse.Namespace) -> int:
         log.info("not flown: %s (%s)", s.what, s.reason)
     run_info = {}
     if not args.report_only:
+        _warn_other_platforms(out)
         where = f"Ray {args.ray}" if args.ray else f"{args.workers} local process(es)"
         started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         try:
@@ -172,6 +173,21 @@ def run_paper_cli(args: argparse.Namespace) -> int:
     print(f"report written to {path}")
     _write_run_header(out, store, specs + ([case] if case else []))
     return 1 if run_info.get("failed") else 0
+
+
+def _warn_other_platforms(out: Path) -> None:
+    """Say so when this code version's flights in the store flew on another platform: the
+    grid then holds flights that this machine would fly differently in their last bits."""
+    from codrone.paper_eval import runlog
+    from codrone.paper_eval.store import code_version
+
+    here = runlog.platform_info()
+    others = runlog.other_platforms(runlog.read_runs(out / "runs.jsonl"), code_version(), here)
+    for run in others:
+        log.warning("the store's run of %s (%s flights) flew on another platform (%s; here %s):"
+                    " a flight is the same bit for bit only on one platform, so this grid "
+                    "will mix them", run.get("started_at"), run.get("flown"),
+                    run.get("platform"), here)  # fmt: skip
 
 
 @contextlib.contextmanager

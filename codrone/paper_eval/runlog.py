@@ -22,6 +22,14 @@ script reads them without parsing prose; what the author wrote below the header 
 mean over the runs. Virtual machines of one name differ (the first grid's machine flew
 NavNet at about half the CPU a simulated second of a later one's), so a ``wall_min`` is
 read beside it.
+
+Each line also holds the run's ``platform`` (:func:`platform_info`: the CPU, its vector
+extensions, the numeric libraries' versions). A flight is the same bit for bit only on one
+platform: ONNX Runtime's and numpy's kernels differ between CPUs without and with AVX-512,
+and a flight amplifies the last bits of a network's output into another trajectory (19
+flights of the second grid flown on another VM differ from the same flights flown again
+here by 0.0-109 m, with the same end). :func:`other_platforms` names the runs of a code
+version that flew elsewhere, so a resumed grid says when its store mixes them.
 """
 
 from __future__ import annotations
@@ -29,19 +37,62 @@ from __future__ import annotations
 import json
 import logging
 import os
+import platform
 import time
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 log = logging.getLogger(__name__)
 
 HEADER_KEYS = ("wall_min", "flights", "cores", "git", "code_version", "reference_cpu")
+# The libraries whose kernels a flight's numbers go through.
+_NUMERIC = ("numpy", "onnxruntime", "torch", "pybullet", "opencv-python-headless")
+# The CPU extensions those kernels dispatch on.
+_ISA = ("avx", "avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile")
+
+
+def _cpu(cpuinfo: str) -> tuple[str, list[str]]:
+    model, flags = platform.processor() or platform.machine(), set()
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "model name" and model in ("", platform.machine()):
+            model = value.strip()
+        elif key.strip() == "flags" and not flags:
+            flags = set(value.split())
+    return model, [f for f in _ISA if f in flags]
+
+
+def platform_info(cpuinfo_path: str = "/proc/cpuinfo") -> dict[str, Any]:
+    """The CPU (model, vector extensions), Python and the numeric libraries' versions."""
+    try:
+        cpuinfo = Path(cpuinfo_path).read_text()
+    except OSError:
+        cpuinfo = ""
+    model, isa = _cpu(cpuinfo)
+    libs = {}
+    for name in _NUMERIC:
+        try:
+            libs[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return {"cpu": model, "isa": isa, "python": platform.python_version(), **libs}
+
+
+def other_platforms(runs: list[dict[str, Any]], code_version: str,
+                    here: dict[str, Any]) -> list[dict[str, Any]]:  # fmt: skip
+    """The runs of ``code_version`` that flew flights on a platform other than ``here``
+    (a run from before the log had platforms counts as unknown, not as other)."""
+    return [r for r in runs if r.get("code_version") == code_version and r.get("flown", 0) > 0
+            and r.get("platform") not in (None, here)]  # fmt: skip
 
 
 def append_run(path: str | Path, **fields: Any) -> dict[str, Any]:
-    """Append one run's line (``fields`` plus ``cores`` and ``finished_at``) to ``path``."""
+    """Append one run's line (``fields`` plus ``cores``, ``finished_at`` and ``platform``)
+    to ``path``."""
     finished = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    row = {"cores": os.cpu_count(), "finished_at": finished, **fields}
+    row = {"cores": os.cpu_count(), "finished_at": finished, "platform": platform_info(),
+           **fields}  # fmt: skip
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     with p.open("a") as f:
