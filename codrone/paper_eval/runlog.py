@@ -28,8 +28,9 @@ extensions, the numeric libraries' versions). A flight is the same bit for bit o
 platform: ONNX Runtime's and numpy's kernels differ between CPUs without and with AVX-512,
 and a flight amplifies the last bits of a network's output into another trajectory (the 19
 flights of the second grid's seed 4100 flown on another VM differ from the same flights
-flown again here by up to 109 m, with the same ends; the 414 flown here are identical). :func:`other_platforms` names the runs of a code
-version that flew elsewhere, so a resumed grid says when its store mixes them.
+flown again here by up to 109 m, with the same ends; the 414 flown here are identical).
+:func:`other_platforms` names the runs of a code version that flew elsewhere, so a
+resumed grid says when its store mixes them.
 """
 
 from __future__ import annotations
