@@ -590,9 +590,9 @@ def test_depth_model_picks_the_depth_network_on_both_routes(monkeypatch):
 
     real, asked = edge.depth.registry.make_backend, []
 
-    def recording(spec):
-        asked.append(spec)
-        return real(spec)
+    def recording(spec, threads=0):
+        asked.append((spec, threads))
+        return real(spec, threads=threads)
 
     monkeypatch.setattr(edge.depth.registry, "make_backend", recording)
     monkeypatch.setattr(codrone.sim.assisted, "make_backend", recording)
@@ -604,7 +604,7 @@ def test_depth_model_picks_the_depth_network_on_both_routes(monkeypatch):
     plain = FlightSpec("d", "navnet+depth", "medium", 4000, 2.0, 0.5, 10.0, None,
                        (("depth_model", broad2),))  # fmt: skip
     fly_spec(plain.to_dict())
-    assert asked == [broad2, broad2]
+    assert asked == [(broad2, 1), (broad2, 1)]  # one thread each: flights run side by side
     # A method naming it is flown (the evaluator reads the keyword itself), and it is
     # part of the flight's key: another depth network is another flight.
     assert "depth_model" in capabilities.detect().fly_parameters
