@@ -7,8 +7,9 @@ threads against 0.25 ms with one (tools and figures: docs/scheduler.md).
 
 ONNX Runtime's intra-op pool does the same, and worse: its threads spin after each run,
 taking the core the other flight needs. The depth network of a simulated flight runs on
-``DEPTH_THREADS`` (one): two offload flights side by side took 1.8x the wall with
-ONNX Runtime's default pool, with the same records (``codrone bench flight --parallel``).
+``DEPTH_THREADS`` (one): the grid's offload and local flights, two at a time, took 1.6x
+the wall with ONNX Runtime's default pool, with the same records (``codrone bench flight
+--parallel``).
 """
 
 from __future__ import annotations
