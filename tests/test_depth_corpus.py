@@ -296,3 +296,26 @@ def test_corpus_variety_4_adds_upright_figures_and_backdrops():
     assert abs(kinds["verge"] / 2000 - BACKDROP_SHARE * (1 - WALL_SHARE)) < 0.04
     drawn = [random_shape(rng, 0.0, 0.0, 4) for _ in range(300)]
     assert sum(len({q[4] for q in s}) >= 3 and len(s) >= 4 for s in drawn) > 20
+
+
+def test_also_adds_another_corpus_s_worlds_after_the_first_and_names_them(tmp_path):
+    from codrone.training.train_depth import main, parse_also
+    from edge.depth.standin import load_standin
+
+    out = tmp_path / "u.pt"
+    cache = tmp_path / "u.npz"
+    argv = ["--corpus", "broad2", "--corpus-worlds", "1", "--also", "broad3:200:1",
+            "--frames-per-world", "2", "--epochs", "1", "--test-worlds", "1",
+            "--test-frames-per-world", "1", "--input-size", "64", "--widths", "8,8,8,8,8",
+            "--threads", "1", "--cache", str(cache), "--out", str(out),
+            "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    with np.load(cache) as z:
+        assert z["rgb"].shape[0] == 4  # two worlds' two frames, broad2's first
+    _, meta = load_standin(out)
+    assert meta["corpus"] == "broad2" and meta["train_seeds"] == [CORPUS_SEEDS[0]]
+    assert meta["also"] == [{"corpus": "broad3", "train_seeds": [CORPUS_SEEDS[200]]}]
+    for bad, why in (("broad3:200", "NAME:OFFSET:WORLDS"), ("novel:0:1", "unknown corpus"),
+                     ("broad3:999:5", "not in the corpus")):  # fmt: skip
+        with pytest.raises(SystemExit, match=why):
+            parse_also(bad)

@@ -249,6 +249,24 @@ def plot_history(history: dict[str, list[float]], path: str | Path) -> Path:
     return Path(path)
 
 
+def parse_also(text: str) -> tuple[str, list[int]]:
+    """``NAME:OFFSET:WORLDS`` -> (a corpus of :data:`CORPORA`, its world seeds)."""
+    try:
+        name, offset, worlds = text.split(":")
+        first, count = int(offset), int(worlds)
+    except ValueError:
+        raise SystemExit(f"--also {text!r}: expected NAME:OFFSET:WORLDS, e.g. "
+                         "broad3:200:160") from None  # fmt: skip
+    if name not in CORPORA:
+        raise SystemExit(f"--also {text!r}: unknown corpus {name!r} "
+                         f"(one of {', '.join(CORPORA)})")  # fmt: skip
+    seeds = list(CORPUS_SEEDS[first : first + count])
+    if first < 0 or count < 1 or len(seeds) < count:
+        raise SystemExit(f"--also {text!r}: worlds {first}..{first + count - 1} are not in the "
+                         f"corpus's {len(CORPUS_SEEDS)}")  # fmt: skip
+    return name, seeds
+
+
 def _training_frames(
     args: argparse.Namespace, progress: bool
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -262,6 +280,9 @@ def _training_frames(
     else:
         seeds = list(TRAIN_SEEDS[: args.train_worlds])
         meta = {"corpus": "levels", "train_seeds": seeds}
+    parts = [parse_also(a) for a in args.also]
+    if parts:
+        meta["also"] = [{"corpus": name, "train_seeds": s} for name, s in parts]
     cache = Path(args.cache) if args.cache else None
     size = args.input_size
     if cache is not None and cache.is_file():
@@ -279,6 +300,11 @@ def _training_frames(
         cfg = DepthDatasetConfig(frames_per_world=args.frames_per_world, rgb_size=size,
                                  depth_size=size // 2)  # fmt: skip
         data = record_worlds(seeds, cfg, progress)
+    for name, part_seeds in parts:  # each world's frames are seeded by the world alone
+        cfg_p = CORPORA[name](frames_per_world=args.frames_per_world, rgb_size=size,
+                              depth_size=size // 2)  # fmt: skip
+        more = record_corpus(part_seeds, cfg_p, progress)
+        data = {k: np.concatenate([data[k], more[k]]) for k in ("rgb", "depth")}
     if cache is not None:
         cache.parent.mkdir(parents=True, exist_ok=True)
         np.savez(cache, rgb=data["rgb"], depth=data["depth"])
@@ -300,6 +326,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--corpus-worlds", type=int, default=100, help="broad corpus: worlds")
     ap.add_argument("--corpus-offset", type=int, default=0,
                     help="broad corpus: skip this many of its worlds first")
+    ap.add_argument("--also", action="append", default=[], metavar="NAME:OFFSET:WORLDS",
+                    help="add another broad corpus's worlds to the training frames, after "
+                    "--corpus's (repeatable), e.g. broad3:200:160")  # fmt: skip
     ap.add_argument("--init", default=None,
                     help="start from this stand-in's .pt (its widths and input size)")
     ap.add_argument("--lr", type=float, default=2e-3, help="peak learning rate")
