@@ -64,7 +64,7 @@ def _image(cid: int, view: list[float], projection: list[float], renderer: int) 
 def world_cost(difficulty: str, seed: int, seconds: float, every_s: float,
                egl: bool) -> dict[str, Any]:  # fmt: skip
     """Median CPU ms a frame, ``view`` and ``nothing_in_view``, along one follower flight."""
-    from codrone.bench.sim import ALTITUDE_M, _blockages, follower_setpoint
+    from codrone.bench.sim import follower_views
     from sitl_bridge.camera import camera_eye
     from sitl_bridge.frames import yaw_ned_to_world
     from sitl_bridge.sim import SimCore
@@ -77,17 +77,7 @@ def world_cost(difficulty: str, seed: int, seconds: float, every_s: float,
         cid, cam = sim.client_id, sim.camera
         renderer = _renderer(cid, egl)
         projection = cam._projection
-        blockages = _blockages(world, sim.road)
-        sim.vehicle.set_position(0.0, 0.0, -ALTITUDE_M)
-        while abs(sim.vehicle.state.altitude_m - ALTITUDE_M) > 0.02:
-            sim.step()
-        next_view, t_end = sim.t_s, sim.t_s + seconds
-        while sim.t_s < t_end and not sim.done:
-            sim.vehicle.set_velocity_body(*follower_setpoint(sim, blockages))
-            sim.step()
-            if sim.t_s + 1e-9 < next_view:
-                continue
-            next_view += every_s
+        for _ in follower_views(sim, world, seconds, every_s):
             pos = sim.position_world
             yaw = yaw_ned_to_world(sim.vehicle.state.yaw_rad)
             eye, fwd = camera_eye((float(pos[0]), float(pos[1]), float(pos[2])), yaw,

@@ -221,7 +221,7 @@ def bench_camera(
     """Fly the privileged road follower of :mod:`codrone.bench.sim`; every ``every_s`` sim
     seconds render the view before and after (``rounds`` each, alternating) and keep the
     raw buffers for the composite timing."""
-    from codrone.bench.sim import ALTITUDE_M, _blockages, follower_setpoint
+    from codrone.bench.sim import follower_views
     from sitl_bridge.camera import camera_eye
     from sitl_bridge.sim import SimCore
     from sitl_bridge.world import generate_world
@@ -233,19 +233,8 @@ def bench_camera(
     frames, raw = [], []
     equal = True
     with SimCore(world) as sim:
-        blockages = _blockages(world, sim.road)
-        sim.vehicle.set_position(0.0, 0.0, -ALTITUDE_M)
-        while abs(sim.vehicle.state.altitude_m - ALTITUDE_M) > 0.02:
-            sim.step()
         cam = sim.camera
-        next_view = sim.t_s
-        t_end = sim.t_s + seconds
-        while sim.t_s < t_end and not sim.done:
-            sim.vehicle.set_velocity_body(*follower_setpoint(sim, blockages))
-            sim.step()
-            if sim.t_s + 1e-9 < next_view:
-                continue
-            next_view += every_s
+        for _ in follower_views(sim, world, seconds, every_s):
             sim.render()  # warm
             for _ in range(rounds):
                 with reference_parts():

@@ -15,6 +15,7 @@ import argparse
 import math
 import statistics
 import time
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -62,6 +63,24 @@ def follower_setpoint(
     heading_ned = yaw_world_to_ned(sim.road.point_at(s + 3.0)[2])
     yaw_rate = float(np.clip(2.0 * wrap_pi(heading_ned - truth.yaw_rad), -1.0, 1.0))
     return CRUISE_M_S, right, 0.0, yaw_rate
+
+
+def follower_views(sim: SimCore, world: WorldSpec, seconds: float,
+                   every_s: float) -> Iterator[None]:  # fmt: skip
+    """Climb to ``ALTITUDE_M``, then fly the road follower for ``seconds`` of simulated
+    time, yielding every ``every_s`` simulated seconds (the caller renders or times there)."""
+    blockages = _blockages(world, sim.road)
+    sim.vehicle.set_position(0.0, 0.0, -ALTITUDE_M)
+    while abs(sim.vehicle.state.altitude_m - ALTITUDE_M) > 0.02:
+        sim.step()
+    next_view, t_end = sim.t_s, sim.t_s + seconds
+    while sim.t_s < t_end and not sim.done:
+        sim.vehicle.set_velocity_body(*follower_setpoint(sim, blockages))
+        sim.step()
+        if sim.t_s + 1e-9 < next_view:
+            continue
+        next_view += every_s
+        yield
 
 
 def _render_ms(sim: SimCore, n: int) -> float:
