@@ -144,23 +144,40 @@ def dotted_name_exists(name: str, root: Path = ROOT) -> bool:
 
 
 _TOPS = "|".join(PACKAGES)
-_PATH = re.compile(rf"^(?:{_TOPS}|tests|tools|config|docs|systemd)/[\w./-]*$")
+_PATH = re.compile(rf"^(?:{_TOPS}|tests|tools|config|docs|systemd)/[\w./*{{}},-]*$")
+_BRACES = re.compile(r"\{([^{}]*)\}")
 _DOTTED = re.compile(rf"(?<![\w/.-])((?:{_TOPS})(?:\.[A-Za-z_]\w*)+)(?![\w/-])")
 _PLACEHOLDER = re.compile(r"(?<![A-Za-z])(?:FILE|MIX|NAME|OUT|DIR|SEED|COLOUR|N)(?![a-z])")
 _FILE_SUFFIXES = (".py", ".md", ".json", ".jsonl", ".toml", ".log", ".service", ".png", ".d")
 
 
+def _expand_braces(word: str) -> list[str]:
+    """``a_{b,c}.json`` -> ``a_b.json``, ``a_c.json``, as the shell expands it."""
+    match = _BRACES.search(word)
+    if match is None:
+        return [word]
+    head, tail = word[: match.start()], word[match.end() :]
+    return [w for alt in match.group(1).split(",") for w in _expand_braces(head + alt + tail)]
+
+
+def _path_exists(word: str, root: Path) -> bool:
+    """A path exists; one with a ``*`` exists when it matches at least one file."""
+    word = word.rstrip("/")
+    return any(root.glob(word)) if "*" in word else (root / word).exists()
+
+
 def broken_references(text: str, root: Path = ROOT) -> list[str]:
     """The repository paths and dotted module names in ``text``'s code that do not
-    exist (a path with a placeholder, ``FILE`` or ``MIX``, is not checked)."""
+    exist (a path with a placeholder, ``FILE`` or ``MIX``, is not checked; a ``{a,b}``
+    path is checked for each, a ``*`` one for a match)."""
     broken = []
     fenced = [line for block in FENCE.findall(text) for line in block.splitlines()]
     for span in SPAN.findall(FENCE.sub("", text)) + fenced:
         for word in span.split():
             word = word.strip("(),;:")
             placeholder = _PLACEHOLDER.search(word)
-            if _PATH.match(word) and not placeholder and not (root / word.rstrip("/")).exists():
-                broken.append(word)
+            if _PATH.match(word) and not placeholder:
+                broken += [w for w in _expand_braces(word) if not _path_exists(w, root)]
         for name in _DOTTED.findall(span):
             if not name.endswith(_FILE_SUFFIXES) and not dotted_name_exists(name, root):
                 broken.append(name)
@@ -174,11 +191,12 @@ def test_every_file_and_module_a_doc_names_exists(doc):
 
 def test_a_moved_module_or_file_is_a_broken_reference():
     text = ("`codrone/sim/flight.py`, `codrone.sim.flight.fly`, `codrone/sim_flight.py`, "
-            "`codrone.sim_flight.fly`, `codrone.sim.flight.no_such_name`, `docs/data/FILE.json`"
+            "`codrone.sim_flight.fly`, `codrone.sim.flight.no_such_name`, `docs/data/FILE.json`, "
+            "`docs/{edge,no_such_doc}.md`, `docs/no_such_*.md`, `docs/edge*.md`"
             "\n```sh\npython -m codrone.scheduler.plots table\npython -m codrone.traces\n```\n")
     assert broken_references(text) == [
         "codrone/sim_flight.py", "codrone.sim_flight.fly", "codrone.sim.flight.no_such_name",
-        "codrone.traces",
+        "docs/no_such_doc.md", "docs/no_such_*.md", "codrone.traces",
     ]  # fmt: skip
 
 
