@@ -56,6 +56,8 @@ def test_corpus_never_calls_the_novel_kinds_generators(monkeypatch):
     assert record_corpus_world(CORPUS_SEEDS[1], dense3)["rgb"].shape == (3, 96, 96, 3)
     dense4 = CorpusConfig.broad4(frames_per_world=4, world_length_m=120)
     assert record_corpus_world(CORPUS_SEEDS[2], dense4)["rgb"].shape == (4, 96, 96, 3)
+    dense5 = CorpusConfig.broad5(frames_per_world=4, world_length_m=120)
+    assert record_corpus_world(CORPUS_SEEDS[3], dense5)["rgb"].shape == (4, 96, 96, 3)
 
 
 def _documented_seeds() -> set[int]:
@@ -232,6 +234,14 @@ def test_ci_sized_broad2_run_at_another_input_size_exports_a_matching_onnx(tmp_p
     assert main(argv4) == 0
     _, meta4 = load_standin(out4)
     assert meta4["corpus"] == "broad4" and meta4["train_seeds"] == [CORPUS_SEEDS[360]]
+    # broad5: variety 5's worlds, beside broad4's (the --also of the union runs).
+    out5 = tmp_path / "b5.pt"
+    argv5 = [argv3[0], "broad5", argv3[2], "520", *argv3[4:-2], str(out5), "--also",
+             "broad4:360:1", "--no-progress"]  # fmt: skip
+    assert main(argv5) == 0
+    _, meta5 = load_standin(out5)
+    assert meta5["corpus"] == "broad5" and meta5["train_seeds"] == [CORPUS_SEEDS[520]]
+    assert meta5["also"] == [{"corpus": "broad4", "train_seeds": [CORPUS_SEEDS[360]]}]
 
 
 def test_corpus_variety_3_adds_contrast_stripes_bent_thin_shapes_and_lattices():
@@ -319,3 +329,40 @@ def test_also_adds_another_corpus_s_worlds_after_the_first_and_names_them(tmp_pa
                      ("broad3:999:5", "not in the corpus")):  # fmt: skip
         with pytest.raises(SystemExit, match=why):
             parse_also(bad)
+
+
+def _lowest_z(prim) -> float:
+    """The lowest point of a primitive (boxes and cylinders by their rotated corners)."""
+    shape, dims, centre, quat = prim[0], prim[1], np.array(prim[2]), prim[3]
+    if shape == "sphere":
+        return float(centre[2] - dims[0])
+    rot = np.array(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+    half = np.array(dims) / 2.0 if shape == "box" else np.array([dims[0], dims[0], dims[1] / 2])
+    corners = np.array(np.meshgrid(*[[-h, h] for h in half])).reshape(3, -1).T
+    return float((centre + corners @ rot.T)[:, 2].min())
+
+
+def test_corpus_variety_5_holds_things_up_at_flight_height_over_open_ground():
+    from codrone.training.corpus_overhead import DRAW_5, LOW_EDGE_M, SHAPES_5
+
+    assert SHAPES_5 == ("sign", "gantry", "bough", "hanging") and set(DRAW_5) == set(SHAPES_5)
+    rng = np.random.default_rng(11)
+    for name, draw in DRAW_5.items():
+        lows, under = [], 0
+        for _ in range(150):
+            prims = draw(rng, 0.0, 0.0, random_colour)
+            assert prims and all(q[0] in ("box", "cylinder", "sphere") for q in prims)
+            # What stands on the ground is thin (posts, a trunk, cords); the rest is held up.
+            held = [q for q in prims if _lowest_z(q) > 0.05]
+            grounded = [q for q in prims if _lowest_z(q) <= 0.05]
+            assert held, name
+            assert all(min(q[1][:2]) <= 0.5 for q in grounded if q[0] == "box"), name
+            lows.append(min(_lowest_z(q) for q in held))
+            under += bool(grounded)
+        lows_a = np.array(lows)
+        assert lows_a.min() > 0.3 and np.median(lows_a) > 1.2, name  # around flight height
+        assert lows_a.max() <= LOW_EDGE_M[1] + 0.1, name
+        if name in ("sign", "gantry", "bough"):
+            assert under > 0, name  # some stand on posts or a trunk
+    drawn = [random_shape(rng, 0.0, 0.0, 5) for _ in range(400)]
+    assert all(drawn)

@@ -16,7 +16,10 @@ colour, banding and orientation:
 - ``clutter``: heaps of small primitives.
 
 Variety 3 adds high-contrast stripes and checkers, bent thin shapes and lattices
-(:mod:`codrone.training.corpus_shapes`) and nearer shapes occluding farther ones.
+(:mod:`codrone.training.corpus_shapes`) and nearer shapes occluding farther ones; variety 4
+upright figures and near backdrops (:mod:`codrone.training.corpus_backdrops`); variety 5
+things held up at and around flight height: signs, gantries, boughs, hanging shapes
+(:mod:`codrone.training.corpus_overhead`).
 
 Colours are uniform in hue, greys, or (a quarter of them) close to the asphalt and the
 other ground colours, so "looks like the road" is not "is the road"; a third of the shapes
@@ -42,6 +45,7 @@ import pybullet as p
 from tqdm import tqdm
 
 from codrone.training.corpus_backdrops import SHAPES_4, backdrop_layout, figure
+from codrone.training.corpus_overhead import DRAW_5, SHAPES_5
 from codrone.training.corpus_shapes import DRAW_3, SHAPES_3
 from sitl_bridge.camera import PALETTE
 from sitl_bridge.frames import yaw_world_to_ned
@@ -56,8 +60,11 @@ _SHAPE_WEIGHTS = {
     2: (0.22, 0.16, 0.22, 0.16, 0.08, 0.16),
     3: (0.12, 0.09, 0.12, 0.08, 0.05, 0.1, 0.22, 0.14, 0.08),  # SHAPES + SHAPES_3
     4: (0.1, 0.08, 0.1, 0.07, 0.04, 0.08, 0.2, 0.12, 0.06, 0.15),  # ... + SHAPES_4
-}
-VARIETIES = (1, 2, 3, 4)
+    # ... + SHAPES_5: variety 4's draw at 0.6 of its weight, things held up at 0.4
+    5: (0.06, 0.048, 0.06, 0.042, 0.024, 0.048, 0.12, 0.072, 0.036, 0.09,
+        0.14, 0.08, 0.1, 0.08),
+}  # fmt: skip
+VARIETIES = (1, 2, 3, 4, 5)
 OCCLUDER_SHARE = 0.3  # variety 3: shapes that get a second one nearer, on about the same ray
 
 
@@ -67,7 +74,9 @@ class CorpusConfig:
     and the shape ``variety``: 1 is the first broad corpus (``standin_depth_broad``), 2
     adds raised boxes and thinner posts (``random_shape``) and denser frames
     (:meth:`dense`), 3 adds high-contrast stripes and checkers, bent thin shapes and
-    lattices (:mod:`codrone.training.corpus_shapes`) and occluding pairs (:meth:`broad3`)."""
+    lattices (:mod:`codrone.training.corpus_shapes`) and occluding pairs (:meth:`broad3`),
+    4 upright figures and backdrops (:meth:`broad4`), 5 things held up at flight height
+    (:meth:`broad5`)."""
 
     frames_per_world: int = 50
     rgb_size: int = 96
@@ -105,6 +114,12 @@ class CorpusConfig:
     def broad4(cls, **kw: int) -> CorpusConfig:
         """Variety 4 (:mod:`codrone.training.corpus_backdrops`) at the same density."""
         return cls(variety=4, min_shapes=3, max_shapes=12, empty_share=0.1, **kw)
+
+    @classmethod
+    def broad5(cls, **kw: int) -> CorpusConfig:
+        """Variety 5 (:mod:`codrone.training.corpus_overhead`, with variety 4's backdrops)
+        at the same density."""
+        return cls(variety=5, min_shapes=3, max_shapes=12, empty_share=0.1, **kw)
 
 
 def corpus_world(seed: int, cfg: CorpusConfig) -> WorldSpec:
@@ -167,9 +182,12 @@ def random_shape(
     (``variety`` as in :class:`CorpusConfig`; 1 draws exactly as the first corpus did)."""
     kinds = SHAPES + SHAPES_3 if variety >= 3 else SHAPES
     kinds = kinds + SHAPES_4 if variety >= 4 else kinds
+    kinds = kinds + SHAPES_5 if variety >= 5 else kinds
     kind = kinds[int(rng.choice(len(kinds), p=_SHAPE_WEIGHTS[variety]))]
     if kind in DRAW_3:
         return DRAW_3[kind](rng, x, y, random_colour)
+    if kind in DRAW_5:
+        return DRAW_5[kind](rng, x, y, random_colour)
     if kind == "figure":
         return figure(rng, x, y, random_colour)
     colour = random_colour(rng)

@@ -69,7 +69,7 @@ from edge.depth.standin import (
 from navcore.degage import DegageParams, degage
 
 CORPORA = {"broad": CorpusConfig, "broad2": CorpusConfig.dense, "broad3": CorpusConfig.broad3,
-           "broad4": CorpusConfig.broad4}
+           "broad4": CorpusConfig.broad4, "broad5": CorpusConfig.broad5}
 METRIC_CAP_M = 50.0  # pixels farther than this (sky, horizon) are left out of the metrics
 
 
@@ -322,7 +322,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="levels: the level worlds' frames (the first stand-in); broad: the "
                     "domain-randomised corpus of codrone.training.depth_corpus; broad2: its "
                     "variety 2, denser (CorpusConfig.dense); broad3: variety 3 "
-                    "(CorpusConfig.broad3); broad4: variety 4 (CorpusConfig.broad4)")  # fmt: skip
+                    "(CorpusConfig.broad3); broad4: variety 4 (CorpusConfig.broad4); broad5: "
+                    "variety 5 (CorpusConfig.broad5)")  # fmt: skip
     ap.add_argument("--corpus-worlds", type=int, default=100, help="broad corpus: worlds")
     ap.add_argument("--corpus-offset", type=int, default=0,
                     help="broad corpus: skip this many of its worlds first")
