@@ -4,9 +4,10 @@ The extended scheduler's novelty score reads one frame, and a van scores as a se
 obstacle does (docs/scheduler.md): what makes it novel is its motion. The cheapest motion
 cue is how much NavNet's last feature map (128 x 7 x 7, the map the novelty score reads)
 changes from one camera frame to the next, per position, over what that position's change
-is on NavNet's own training worlds. This tool measures whether that cue (and the novelty
-score's one-step difference) separates frames with a mover ahead from frames with only a
-still obstacle ahead, as ROC-AUCs beside the novelty score's own.
+is on NavNet's own training worlds (``change_norm``; ``change_raw`` without that
+normaliser). This tool measures whether that cue (and the novelty score's one-step
+difference, ``novelty_step``) separates frames with a mover ahead from frames with only a
+still obstacle ahead, as ROC-AUCs beside the novelty score's own (``novelty``).
 
 The privileged expert flies each world at 2 m/s; every camera frame is kept and labelled
 by what is within ``--ahead`` metres in front of the drone and 6 m to either side (at that
@@ -99,19 +100,24 @@ def study(seeds: list[int], difficulties: list[str], fit_seeds: list[int], max_f
     policy, novelty = NavNetPolicy("gray"), NoveltyModel(default_stats())
     fit = [step_change(navnet_maps(fly(s, "medium", max_frames, ahead_m)[0], policy))
            for s in fit_seeds]  # fmt: skip
-    norm = np.median(np.concatenate(fit), axis=0) + 1e-6
+    # Each position's mean change on the training worlds, floored at a tenth of the mean
+    # over all positions: a ReLU'd map is 0 at many positions most of the time, and a
+    # per-position median (or an unfloored mean) near 0 would let those positions swamp
+    # the score.
+    train = np.concatenate(fit)
+    norm = np.maximum(train.mean(axis=0), 0.1 * float(train.mean()))
     scores: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("change_mean", "change_max", "novelty", "novelty_step")
+        k: [] for k in ("change_raw", "change_norm", "novelty", "novelty_step")
     }
     labels = []
     for difficulty in difficulties:
         for seed in seeds:
             gray, label = fly(seed, difficulty, max_frames, ahead_m)
             maps = navnet_maps(gray, policy)
-            change, nov = step_change(maps) / norm, novelty.scores(maps)
-            for key, value in (("change_mean", change.mean(axis=1)),
-                               ("change_max", change.max(axis=1)), ("novelty", nov[1:]),
-                               ("novelty_step", np.diff(nov))):  # fmt: skip
+            change, nov = step_change(maps), novelty.scores(maps)
+            for key, value in (("change_raw", change.mean(axis=1)),
+                               ("change_norm", (change / norm).mean(axis=1)),
+                               ("novelty", nov[1:]), ("novelty_step", np.diff(nov))):  # fmt: skip
                 scores[key].append(value)
             labels.append(label[1:])
     lab = np.concatenate(labels)
