@@ -75,7 +75,7 @@ def sign(rng: np.random.Generator, x: float, y: float, colour: Colour) -> list[P
     """A board held up with its lower edge near flight height, on 0-2 posts."""
     yaw = (
         float(rng.uniform(-math.pi, math.pi)) if rng.random() < 0.4 else float(rng.normal(0.0, 0.5))
-    )  # mostly facing along x, the corpus's drawing convention
+    )  # mostly facing +x: the roads start along +x and stay within about 60° of it
     quat = _quat(0.0, 0.0, yaw)
     dims = (_log_uniform(rng, 0.02, 0.3), _log_uniform(rng, 0.4, 4.5),
             _log_uniform(rng, 0.25, 1.6))  # fmt: skip
@@ -92,7 +92,7 @@ def sign(rng: np.random.Generator, x: float, y: float, colour: Colour) -> list[P
 
 def gantry(rng: np.random.Generator, x: float, y: float, colour: Colour) -> list[Prim]:
     """A beam across at flight height: on two posts, or held out from one."""
-    yaw = float(rng.normal(0.0, 0.6))
+    yaw = float(rng.normal(0.0, 0.6))  # its span along local y: mostly across the road
     quat = _quat(0.0, 0.0, yaw)
     span = float(rng.uniform(2.0, 9.0))
     thick = _log_uniform(rng, 0.05, 0.6)
