@@ -100,8 +100,9 @@ def _labels(sim: SimCore, depth_m: np.ndarray) -> np.ndarray:
     return out
 
 
-def _frames(seed: int, difficulty: str, n: int):
-    """Yield (rgb, true depth, labels, world) for ``n`` seeded flight-like poses."""
+def bench_frames(seed: int, difficulty: str, n: int):
+    """Yield (rgb, true depth, labels, world) for ``n`` seeded flight-like poses (labels:
+    the obstacle index per pixel, -1 none)."""
     world = generate_world(seed, difficulty, 400.0)
     rng = np.random.default_rng([seed, 9090])
     with SimCore(world, SimConfig()) as sim:
@@ -235,7 +236,7 @@ def bench_depth(
     frames = 0
     for difficulty in difficulties:
         for seed in seeds:
-            for rgb, true, labels, world in _frames(seed, difficulty, frames_per_world):
+            for rgb, true, labels, world in bench_frames(seed, difficulty, frames_per_world):
                 frames += 1
                 for label, backend in backends.items():
                     t0 = time.perf_counter()
