@@ -60,3 +60,20 @@ def test_a_partial_file_refuses_rows_flown_under_other_settings(tmp_path):
     with pytest.raises(ValueError, match="not a flight row"):
         tool.load_partial(f, 90.0, "standin", "steer")
     assert tool.load_partial(tmp_path / "absent.jsonl", 90.0, "standin", "steer") == []
+
+
+def test_flights_prints_one_cells_flights_per_scheduler_and_trace(tmp_path):
+    rows = [_row("a2c", 7, 47.0, hit="person", end="collision"),
+            _row("a2c", 7, 47.0, trace="bw4", hit="person", end="collision"),
+            _row("local", 7, 63.0, hit="van", end="collision", depth_share=0.3),
+            _row("a2c", 8, 90.0)]  # fmt: skip
+    table = _tool().flights_table(rows, ["local", "a2c"], (7, "mixed", 2.0)).splitlines()
+    assert len(table) == 2 + 3 and table[2].startswith("| local | bw1 | 63.0 | collision | van")
+    assert table[3].startswith("| a2c | bw1 | 47.0") and table[4].startswith("| a2c | bw4")
+    f = tmp_path / "run.json"
+    f.write_text(json.dumps(rows))
+    run = [sys.executable, str(TOOL), "--report", str(f), "a2c", "local"]
+    out = subprocess.run([*run, "--flights", "7:mixed:2"], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.count("\n| a2c |") == 2
+    bad = subprocess.run([*run, "--flights", "7-mixed"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "SEED:WORLD:V" in bad.stderr

@@ -175,6 +175,21 @@ def report(rows: list[dict], specs: list[str]) -> None:
         print(f"| {n} | " + " | ".join(f"{np.mean(c):.0f}" if c else "–" for c in cells_ms) + " |")
 
 
+def flights_table(rows: list[dict], specs: list[str], cell: tuple[int, str, float]) -> str:
+    """One markdown row per flight of ``cell`` (seed, world, speed), per scheduler named
+    and trace: distance, end, what it hit, depth share and mean e2e."""
+    names = [s.partition("=")[0] for s in specs]
+    out = ["| scheduler | trace | m | end | hit | depth share | e2e mean ms |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    picked = [r for r in rows if (r["seed"], r["difficulty"], float(r["speed"])) == cell
+              and r["scheduler"] in names]  # fmt: skip
+    for r in sorted(picked, key=lambda r: (names.index(r["scheduler"]), r["trace"])):
+        hit = r["hit"] or "-"
+        out.append(f"| {r['scheduler']} | {r['trace']} | {r['distance_m']:.1f} | {r['end']} | "
+                   f"{hit} | {r['depth_share']:.2f} | {r['e2e_mean_ms']:.0f} |")  # fmt: skip
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("schedulers", nargs="+")
@@ -190,7 +205,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", type=Path, default=None,
                     help="fly nothing: print the tables of a --json file (or its "
                          ".partial.jsonl) for the schedulers named")  # fmt: skip
+    ap.add_argument("--flights", default=None, metavar="SEED:WORLD:V",
+                    help="with --report: print that cell's flights, one row each, on "
+                         "every trace")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.flights and not args.report:
+        ap.error("--flights needs --report")
     if args.report:
         try:
             text = args.report.read_text()
@@ -201,7 +221,16 @@ def main(argv: list[str] | None = None) -> int:
             print(f"compare_schedulers: cannot read {args.report}: {exc}", file=sys.stderr)
             return 2
         have = {r.get("scheduler") for r in rows}
-        report(rows, [s for s in args.schedulers if s.partition("=")[0] in have])
+        named = [s for s in args.schedulers if s.partition("=")[0] in have]
+        if args.flights:
+            try:
+                seed, world, speed = args.flights.split(":")
+                cell = (int(seed), world, float(speed))
+            except ValueError:
+                ap.error(f"--flights {args.flights!r}: expected SEED:WORLD:V, e.g. 7802:mixed:1")
+            print(flights_table(rows, named, cell))
+            return 0
+        report(rows, named)
         return 0
     jobs = [(s, seed, d, v, tr, args.time_limit, args.depth_model, args.caa)
             for s in args.schedulers for seed in parse_seeds(args.seeds)
