@@ -74,14 +74,10 @@ def summarise(ratios: dict[str, list[tuple[float, float]]]) -> dict[str, Any]:
 
 def study(difficulty: str, seeds: list[int], models: list[str], frames_per_world: int,
           range_m: float = RANGE_M) -> dict[str, Any]:  # fmt: skip
-    from codrone.bench.depth import bench_frames
-    from edge.depth.registry import make_backend
+    from codrone.bench.depth import bench_frames, make_backends
     from navcore.degage import DegageParams, metric_depth
 
-    backends = {}
-    for item in models:
-        label, _, spec = item.partition("=")
-        backends[label if spec else item] = make_backend(spec or item, threads=1)
+    backends = make_backends(models, threads=1)
     ratios: dict[str, dict[str, list[tuple[float, float]]]] = {
         m: defaultdict(list) for m in backends
     }

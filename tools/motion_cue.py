@@ -57,36 +57,17 @@ def step_change(maps: np.ndarray) -> np.ndarray:
 def fly(seed: int, difficulty: str, max_frames: int, ahead_m: float = AHEAD_M,
         speed_m_s: float = 2.0) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(gray frames, labels) of the expert flying world ``seed``, every camera frame."""
-    from codrone.sim.expert import Expert
-    from codrone.training.dataset import _place
-    from navcore import caa
-    from navcore.navnet import to_gray
-    from sitl_bridge.frames import yaw_ned_to_world
-    from sitl_bridge.sim import SimConfig, SimCore
-    from sitl_bridge.world import generate_world
+    from codrone.training.novelty_stats import expert_flight
 
-    world = generate_world(seed, difficulty)
-    expert = Expert(world, v_max_m_s=speed_m_s)
-    control, state = caa.ControlParams(v_max_m_s=speed_m_s), caa.ControlState()
-    watched = [i for i, o in enumerate(world.obstacles) if o.on_road or o.motion is not None]
-    frames, labels = [], []
-    with SimCore(world, SimConfig()) as sim:
-        _place(sim, 0.0, 0.0, 0.0, 2.0, 0.0)
-        while not sim.done and len(frames) < max_frames and sim.t_s < 400.0:
-            result = sim.step()
-            if result.frame is None:
-                continue
-            truth = result.truth
-            n, e, _ = truth.position_ned
-            x, y, yaw = n, -e, yaw_ned_to_world(truth.yaw_rad)
-            s_cmd, p = expert.command(x, y, yaw, math.hypot(*truth.velocity_ned[:2]), truth.t_s)
-            state = caa.low_pass(state, s_cmd, p, control)
-            cmd = caa.velocity_command(state, control)
-            sim.vehicle.set_velocity_body(cmd.forward_m_s, 0.0, 0.0, cmd.yaw_rate_rad_s)
-            poses = [(*sim.scene.obstacle_pose(i)[:2], world.obstacles[i].motion is not None)
-                     for i in watched]  # fmt: skip
-            frames.append(to_gray(result.frame.rgb))
-            labels.append(frame_label(poses, x, y, yaw, ahead_m))
+    frames, labels, watched = [], [], None
+    for gray, sim, world, x, y, yaw in expert_flight(seed, difficulty, max_frames, speed_m_s):
+        if watched is None:
+            watched = [i for i, o in enumerate(world.obstacles)
+                       if o.on_road or o.motion is not None]  # fmt: skip
+        poses = [(*sim.scene.obstacle_pose(i)[:2], world.obstacles[i].motion is not None)
+                 for i in watched]  # fmt: skip
+        frames.append(gray)
+        labels.append(frame_label(poses, x, y, yaw, ahead_m))
     return np.stack(frames), np.asarray(labels, np.int8)
 
 

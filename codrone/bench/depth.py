@@ -221,6 +221,15 @@ def _score(tally: _Tally, est: np.ndarray, true: np.ndarray, labels: np.ndarray,
     )
 
 
+def make_backends(models: Sequence[str], threads: int = 1) -> dict[str, Any]:
+    """``LABEL=SPEC`` (or a bare spec, labelled by itself) -> {label: depth backend}."""
+    backends = {}
+    for item in models:
+        label, _, spec = item.partition("=")
+        backends[label if spec else item] = make_backend(spec or item, threads=threads)
+    return backends
+
+
 def bench_depth(
     difficulties: Sequence[str], seeds: Sequence[int], models: Sequence[str],
     frames_per_world: int = 20, threads: int = 1,
@@ -228,10 +237,7 @@ def bench_depth(
     """Score each ``LABEL=SPEC`` model on the same frames (each on ``threads`` CPU
     threads); the JSON layout of the CLI, whose top-level ``by_class`` / ``by_kind`` are
     the last model's."""
-    backends = {}
-    for item in models:
-        label, _, spec = item.partition("=")
-        backends[label if spec else item] = make_backend(spec or item, threads=threads)
+    backends = make_backends(models, threads)
     tallies = {label: _Tally() for label in backends}
     frames = 0
     for difficulty in difficulties:

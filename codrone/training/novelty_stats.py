@@ -103,10 +103,10 @@ def fit(seeds: list[int], frames_per_world: int, out: Path, variant: str = DEFAU
     return meta
 
 
-def fly_frames(seed: int, difficulty: str, ahead_m: float, every: int = 3,
-               max_frames: int = 150, speed_m_s: float = 2.0):  # fmt: skip
-    """(gray frames, labels) of the expert flying world ``seed``: every ``every``-th frame,
-    label 2 novel / 1 seen / 0 open (module doc)."""
+def expert_flight(seed: int, difficulty: str, max_frames: int, speed_m_s: float = 2.0,
+                  every: int = 1):  # fmt: skip
+    """Fly the privileged expert on world ``seed``; yield (gray frame, sim, world, x, y,
+    yaw in the world frame) for every ``every``-th camera frame, ``max_frames`` at most."""
     from codrone.sim.expert import Expert
     from codrone.training.dataset import _place
     from navcore import caa
@@ -117,14 +117,12 @@ def fly_frames(seed: int, difficulty: str, ahead_m: float, every: int = 3,
 
     world = generate_world(seed, difficulty)
     expert = Expert(world, v_max_m_s=speed_m_s)
-    road = expert.road
-    onroad = [(road.project(o.x, o.y).s_m, o.novel) for o in world.obstacles if o.on_road]
-    frames, labels, k = [], [], 0
     control = caa.ControlParams(v_max_m_s=speed_m_s)
     state = caa.ControlState()
+    made = k = 0
     with SimCore(world, SimConfig()) as sim:
         _place(sim, 0.0, 0.0, 0.0, 2.0, 0.0)
-        while not sim.done and len(frames) < max_frames and sim.t_s < 400.0:
+        while not sim.done and made < max_frames and sim.t_s < 400.0:
             result = sim.step()
             if result.frame is None:
                 continue
@@ -138,10 +136,24 @@ def fly_frames(seed: int, difficulty: str, ahead_m: float, every: int = 3,
             k += 1
             if k % every:
                 continue
-            s_d = road.project(x, y).s_m
-            ahead = [nov for s_o, nov in onroad if 0.0 < s_o - s_d <= ahead_m]
-            frames.append(to_gray(result.frame.rgb))
-            labels.append(2 if any(ahead) else 1 if ahead else 0)
+            made += 1
+            yield to_gray(result.frame.rgb), sim, world, x, y, yaw
+
+
+def fly_frames(seed: int, difficulty: str, ahead_m: float, every: int = 3,
+               max_frames: int = 150, speed_m_s: float = 2.0):  # fmt: skip
+    """(gray frames, labels) of the expert flying world ``seed``: every ``every``-th frame,
+    label 2 novel / 1 seen / 0 open (module doc)."""
+    frames, labels, onroad = [], [], None
+    for gray, sim, world, x, y, _ in expert_flight(seed, difficulty, max_frames, speed_m_s,
+                                                   every):  # fmt: skip
+        road = sim.road
+        if onroad is None:
+            onroad = [(road.project(o.x, o.y).s_m, o.novel) for o in world.obstacles if o.on_road]
+        s_d = road.project(x, y).s_m
+        ahead = [nov for s_o, nov in onroad if 0.0 < s_o - s_d <= ahead_m]
+        frames.append(gray)
+        labels.append(2 if any(ahead) else 1 if ahead else 0)
     return np.stack(frames), np.asarray(labels, np.int8)
 
 
