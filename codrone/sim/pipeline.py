@@ -16,8 +16,10 @@ With ``novelty`` on (an extended-state scheduler), every NavNet pass also scores
 (:mod:`navcore.novelty`) wherever it ran — the edge's reply would carry the score — and the
 outcome carries it for the next decision's state.
 
-The depth network is the stand-in for Depth Anything V2 (``edge/depth/standin.py``); its
-*cost* is the profile's ``depth`` entry (Depth Anything V2 Small on the named device).
+The depth network is the stand-in for Depth Anything V2 (``edge/depth/standin.py``), or
+any ``edge.depth.registry`` spec — ``gt``, the simulator's true depth, is the oracle that
+bounds what depth can buy; its *cost* is always the profile's ``depth`` entry (Depth
+Anything V2 Small on the named device).
 """
 
 from __future__ import annotations
@@ -106,14 +108,16 @@ class Pipeline:
             self._depth = make_backend(self.depth_spec, threads=threads.DEPTH_THREADS)
         return self._depth
 
-    def _occupancy(self, rgb: np.ndarray, place: str) -> np.ndarray:
-        depth_map = self.depth_backend().estimate([rgb], None)[0]
+    def _occupancy(self, rgb: np.ndarray, place: str, truth_m: np.ndarray | None) -> np.ndarray:
+        backend = self.depth_backend()
+        # Only the oracle (``gt``) reads the scene's true depth; it is the same at both places.
+        depth_map = backend.estimate([rgb], [truth_m] if backend.needs_truth else None)[0]
         occ, self._degage[place] = degage(depth_map, self._degage[place])
         return occ
 
     def _onboard(self, frame: CameraFrame, depth: bool) -> tuple[NavDecision, float | None]:
         s, p, novelty = self._predict(frame.rgb)
-        occ = self._occupancy(frame.rgb, "onboard") if depth else None
+        occ = self._occupancy(frame.rgb, "onboard", frame.depth_m) if depth else None
         return NavDecision(s, p, occupancy=occ), novelty
 
     def run(
@@ -139,7 +143,7 @@ class Pipeline:
         seen = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
         seen = cv2.cvtColor(seen, cv2.COLOR_BGR2RGB if jpeg == "rgb" else cv2.COLOR_GRAY2RGB)
         s, p, novelty = self._predict(seen)
-        occ = self._occupancy(seen, "edge") if action.depth else None
+        occ = self._occupancy(seen, "edge", frame.depth_m) if action.depth else None
         return Outcome(NavDecision(s, p, occupancy=occ), e2e, "edge", action, None, len(data),
                        novelty)  # fmt: skip
 
