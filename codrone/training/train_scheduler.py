@@ -268,7 +268,8 @@ def add_train_scheduler_arguments(p: argparse.ArgumentParser) -> None:
                    help="what NavNet runs on in the training flights (onnx: the export the "
                         "evaluator flies, several times cheaper)")  # fmt: skip
     p.add_argument("--depth-model", default="standin",
-                   help="depth network of depth-assisted decisions: standin or standin:FILE")
+                   help="depth network of depth-assisted decisions: standin, standin:FILE, "
+                        "or gt (the simulator's true depth: the oracle)")
     p.add_argument("--caa", choices=("paper", "steer"), default="paper",
                    help="the CAA of the training flights (the one the actor will fly with)")
     p.add_argument("--trace", nargs="+", default=list(DEFAULT_TRACES),
