@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import Any
 
@@ -162,6 +162,22 @@ def obstacle_pose(
     dist = math.hypot(o.x - x0, o.y - y0)
     f = 1.0 if dist <= 0.0 else min(1.0, moved / dist)
     return (x0 + f * (o.x - x0), y0 + f * (o.y - y0), 0.0, o.yaw)
+
+
+def advance_patrol(o: Obstacle, fraction: float) -> Obstacle:
+    """``o`` with its patrol started ``fraction`` of a there-and-back cycle later (its
+    t = 0 pose moved to match); static, rising and sliding obstacles are returned as they
+    are. The same world at several fractions pairs flights over where the walkers and
+    vehicles are when the drone arrives, which a seed alone fixes once."""
+    if not (math.isfinite(fraction) and 0.0 <= fraction < 1.0):
+        raise ValueError(f"fraction must be in [0, 1), got {fraction}")
+    m = o.motion
+    if m is None or m.mode != "patrol" or fraction == 0.0:
+        return o
+    cycle_m = 2.0 * _path_cumlen(m.path)[-1]
+    moved = replace(o, motion=replace(m, phase_m=(m.phase_m + fraction * cycle_m) % cycle_m))
+    x, y, _, yaw = obstacle_pose(moved, 0.0)
+    return replace(moved, x=x, y=y, yaw=yaw)
 
 
 def _frame_at(line: np.ndarray, s: float) -> tuple[np.ndarray, float]:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -31,6 +31,7 @@ from sitl_bridge.obstacles import (
     _path_cumlen,
     _place,
     _seen_at,
+    advance_patrol,
     novelty_of,
 )
 from sitl_bridge.obstacles import GAP_MARGIN_M as GAP_MARGIN_M
@@ -331,6 +332,13 @@ def generate_world(seed: int, difficulty: str = "medium", length_m: float = 1000
         obstacles = _on_road(rng, line, width, difficulty) + _vegetation(rng, line, width, sea_side)
     centreline = tuple((float(x), float(y)) for x, y in line)
     return WorldSpec(int(seed), difficulty, width, centreline, tuple(obstacles), sea_side)
+
+
+def with_patrols_advanced(world: WorldSpec, fraction: float) -> WorldSpec:
+    """``world`` with every patrolling obstacle ``fraction`` of its cycle further on
+    (:func:`~sitl_bridge.obstacles.advance_patrol`); everything else is unchanged."""
+    moved = tuple(advance_patrol(o, fraction) for o in world.obstacles)
+    return replace(world, obstacles=moved)
 
 
 def _straight_line(length_m: float) -> tuple[tuple[float, float], ...]:

@@ -77,3 +77,19 @@ def test_flights_prints_one_cells_flights_per_scheduler_and_trace(tmp_path):
     assert out.returncode == 0 and out.stdout.count("\n| a2c |") == 2
     bad = subprocess.run([*run, "--flights", "7-mixed"], capture_output=True, text=True)
     assert bad.returncode == 2 and "SEED:WORLD:V" in bad.stderr
+
+
+def test_phases_are_part_of_a_flights_key_and_cells_pool_them(tmp_path):
+    tool = _tool()
+    old = _row("a2c", 7, 40.0)  # a row from before --phases: phase 0
+    later = _row("a2c", 7, 80.0, phase=0.5)
+    assert tool._key(old) != tool._key(later)
+    assert tool._key(old) == tool._key(_row("a2c", 7, 1.0, phase=0.0))
+    rows = [old, later, _row("onboard", 7, 60.0), _row("onboard", 7, 60.0, phase=0.5)]
+    assert tool.cell_ratios(rows, ["a2c"])[("mixed", 2.0, "bw1")]["a2c"] == pytest.approx(1.0)
+    table = tool.flights_table(rows, ["a2c"], (7, "mixed", 2.0)).splitlines()
+    assert table[2].startswith("| a2c | bw1 | 40.0")
+    assert table[3].startswith("| a2c | bw1 @0.50 | 80.0")
+    bad = subprocess.run([sys.executable, str(TOOL), "--phases", "0", "a2c"],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert bad.returncode == 2 and "--phases" in bad.stderr

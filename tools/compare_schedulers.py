@@ -13,6 +13,10 @@ runs on onnxruntime (the novelty input from the same pass), one thread a process
 Besides the pooled row, a per-cell table (world, speed, trace) of mean distance, each
 learned scheduler's ratio to the best fixed one there, and the mean e2e latency per trace.
 
+``--phases K`` flies each world K times, every patrolling walker and vehicle started 0,
+1/K, … of its cycle later (the latency draws stay the seed's): a cell's mean then pools
+when the drone meets them, which one seed fixes once.
+
 ``--json FILE`` also keeps ``FILE.partial.jsonl``, a row appended as each flight lands: a
 run that is cut off loses no flight, and the same command run again flies only the
 missing ones (rows from a different ``--time-limit``, ``--caa`` or ``--depth-model`` are
@@ -33,7 +37,7 @@ from navcore.scheduler import FIXED  # a learned scheduler is judged against the
 
 
 def fly(spec: str, seed: int, difficulty: str, speed: float, trace: str, time_limit: float,
-        depth_model: str = "standin", caa: str = "paper") -> dict:  # fmt: skip
+        depth_model: str = "standin", caa: str = "paper", phase: float = 0.0) -> dict:  # fmt: skip
     from codrone.sim.threads import single_threaded
 
     single_threaded()
@@ -42,14 +46,15 @@ def fly(spec: str, seed: int, difficulty: str, speed: float, trace: str, time_li
     from codrone.sim.pipeline import Pipeline
     from navcore.caa import ControlParams
     from navcore.scheduler import MlpScheduler, make_scheduler, reads_extended
-    from sitl_bridge.world import generate_world
+    from sitl_bridge.world import generate_world, with_patrols_advanced
 
     name, _, path = spec.partition("=")
     scheduler = MlpScheduler(path, name) if path else make_scheduler(name)
     latency = make_latency("jetson-nano", "gpu-workstation", trace, 40.0)
     pipeline = Pipeline(latency, scheduler.nav_colour, 0.25, depth_spec=depth_model,
                         nav_runtime="onnx", novelty=reads_extended(scheduler))  # fmt: skip
-    rec = fly_scheduled(generate_world(seed, difficulty), scheduler, pipeline,
+    world = with_patrols_advanced(generate_world(seed, difficulty), phase)
+    rec = fly_scheduled(world, scheduler, pipeline,
                         ControlParams(v_max_m_s=speed), time_limit, seed=seed, trace=trace,
                         caa_mode=caa)  # fmt: skip
     depth = sum(v for k, v in rec.actions.items() if "depth" in k)
@@ -57,7 +62,7 @@ def fly(spec: str, seed: int, difficulty: str, speed: float, trace: str, time_li
             "trace": trace, "distance_m": rec.distance_m, "end": rec.end_reason,
             "hit": rec.end_obstacle_kind, "e2e_mean_ms": rec.e2e_ms.get("mean"),
             "e2e_min_ms": rec.e2e_ms.get("min"), "depth_share": depth,
-            "depth_by_near": rec.depth_by_near}  # fmt: skip
+            "depth_by_near": rec.depth_by_near, "phase": phase}  # fmt: skip
 
 
 def _near_novel(rows: list[dict]) -> str:
@@ -82,7 +87,8 @@ def _fly_row(job: tuple) -> dict:
 
 
 def _key(row: dict) -> tuple:
-    return (row["scheduler"], row["seed"], row["difficulty"], float(row["speed"]), row["trace"])
+    return (row["scheduler"], row["seed"], row["difficulty"], float(row["speed"]), row["trace"],
+            float(row.get("phase", 0.0)))  # rows from before --phases flew phase 0
 
 
 def load_partial(path: Path, time_limit: float, depth_model: str, caa: str) -> list[dict]:
@@ -183,9 +189,11 @@ def flights_table(rows: list[dict], specs: list[str], cell: tuple[int, str, floa
            "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     picked = [r for r in rows if (r["seed"], r["difficulty"], float(r["speed"])) == cell
               and r["scheduler"] in names]  # fmt: skip
-    for r in sorted(picked, key=lambda r: (names.index(r["scheduler"]), r["trace"])):
+    for r in sorted(picked, key=lambda r: (names.index(r["scheduler"]), r["trace"],
+                                           r.get("phase", 0.0))):  # fmt: skip
         hit = r["hit"] or "-"
-        out.append(f"| {r['scheduler']} | {r['trace']} | {r['distance_m']:.1f} | {r['end']} | "
+        trace = r["trace"] + (f" @{r['phase']:.2f}" if r.get("phase") else "")
+        out.append(f"| {r['scheduler']} | {trace} | {r['distance_m']:.1f} | {r['end']} | "
                    f"{hit} | {r['depth_share']:.2f} | {r['e2e_mean_ms']:.0f} |")  # fmt: skip
     return "\n".join(out)
 
@@ -200,6 +208,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-limit", type=float, default=90.0)
     ap.add_argument("--depth-model", default="standin")
     ap.add_argument("--caa", choices=("paper", "steer"), default="paper")
+    ap.add_argument("--phases", type=int, default=1,
+                    help="fly each world K times, its patrolling walkers and vehicles "
+                         "started 0, 1/K, … of their cycle later: flights paired over "
+                         "when the drone meets them (cells pool seeds and phases)")  # fmt: skip
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--report", type=Path, default=None,
@@ -211,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.flights and not args.report:
         ap.error("--flights needs --report")
+    if args.phases < 1:
+        ap.error(f"--phases must be >= 1, got {args.phases}")
     if args.report:
         try:
             text = args.report.read_text()
@@ -232,16 +246,18 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         report(rows, named)
         return 0
-    jobs = [(s, seed, d, v, tr, args.time_limit, args.depth_model, args.caa)
+    phases = [k / args.phases for k in range(args.phases)]
+    jobs = [(s, seed, d, v, tr, args.time_limit, args.depth_model, args.caa, ph)
             for s in args.schedulers for seed in parse_seeds(args.seeds)
-            for d in args.difficulty for v in args.speed for tr in args.trace]  # fmt: skip
+            for d in args.difficulty for v in args.speed for tr in args.trace
+            for ph in phases]  # fmt: skip
     partial = args.json.with_suffix(".partial.jsonl") if args.json else None
     try:
         rows = load_partial(partial, args.time_limit, args.depth_model, args.caa) if partial else []
     except ValueError as exc:
         print(f"compare_schedulers: {exc}", file=sys.stderr)
         return 2
-    job_key = {j: (j[0].partition("=")[0], j[1], j[2], float(j[3]), j[4]) for j in jobs}
+    job_key = {j: (j[0].partition("=")[0], j[1], j[2], float(j[3]), j[4], j[8]) for j in jobs}
     rows = [r for r in rows if _key(r) in set(job_key.values())]
     done = {_key(r) for r in rows}
     todo = [j for j in jobs if job_key[j] not in done]
