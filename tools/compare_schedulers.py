@@ -15,7 +15,9 @@ learned scheduler's ratio to the best fixed one there, and the mean e2e latency 
 
 ``--phases K`` flies each world K times, every patrolling walker and vehicle started 0,
 1/K, … of its cycle later (the latency draws stay the seed's): a cell's mean then pools
-when the drone meets them, which one seed fixes once.
+when the drone meets them, which one seed fixes once. Prefer an odd K: a walker crossing
+the road half a cycle later is its own mirror image (at 0.3 of its path going one way,
+at 0.7 coming back), so phases 1/2 apart mostly fly the same flight.
 
 ``--json FILE`` also keeps ``FILE.partial.jsonl``, a row appended as each flight lands: a
 run that is cut off loses no flight, and the same command run again flies only the
@@ -211,7 +213,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--phases", type=int, default=1,
                     help="fly each world K times, its patrolling walkers and vehicles "
                          "started 0, 1/K, … of their cycle later: flights paired over "
-                         "when the drone meets them (cells pool seeds and phases)")  # fmt: skip
+                         "when the drone meets them (cells pool seeds and phases; odd K: "
+                         "half a cycle apart mostly repeats a flight)")  # fmt: skip
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--report", type=Path, default=None,
