@@ -93,3 +93,18 @@ def test_phases_are_part_of_a_flights_key_and_cells_pool_them(tmp_path):
     bad = subprocess.run([sys.executable, str(TOOL), "--phases", "0", "a2c"],
                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert bad.returncode == 2 and "--phases" in bad.stderr
+
+
+def test_hits_and_phase_check_count_what_the_rows_hold():
+    tool = _tool()
+    rows = [_row("a2c", 7, 40.0, hit="wire"), _row("a2c", 7, 40.2, phase=0.5, hit="wire"),
+            _row("a2c", 8, 50.0, hit="cart"), _row("a2c", 8, 90.0, phase=0.5),
+            _row("onboard", 7, 80.0), _row("onboard", 7, 80.0, phase=0.5),
+            _row("onboard", 8, 80.0), _row("onboard", 8, 80.0, phase=0.5)]  # fmt: skip
+    hits = tool.hits_table(rows, ["a2c", "onboard"]).splitlines()
+    assert hits[2] == "| mixed | 2 | wire 2, cart 1 | – |"
+    check = tool.phase_check(rows, ["a2c", "onboard"]).splitlines()
+    # first phase: a2c 45 m vs onboard 80 m; all phases: a2c 55.05 m
+    first, pooled = 100 * (80 / 45 - 1), 100 * (80 / 55.05 - 1)
+    assert check[2] == f"| mixed | 2 | bw1 | {first:.1f} % | {pooled:.1f} % |"
+    assert check[-1].endswith("3 of 4 pairs.")  # a2c on seed 8 flew 50 m and 90 m

@@ -11,7 +11,9 @@ is :func:`navcore.scheduler.make_scheduler`'s. Flights are seeded by the world s
 runs on onnxruntime (the novelty input from the same pass), one thread a process;
 ``--depth-model`` and ``--caa`` as in `codrone eval flights`; ``--workers`` processes.
 Besides the pooled row, a per-cell table (world, speed, trace) of mean distance, each
-learned scheduler's ratio to the best fixed one there, and the mean e2e latency per trace.
+learned scheduler's ratio to the best fixed one there, the mean e2e latency per trace and
+what the flights collided with; for a run with ``--phases``, how far apart the named
+schedulers' cell means are on the first phase and on all of them.
 
 ``--phases K`` flies each world K times, every patrolling walker and vehicle started 0,
 1/K, … of its cycle later (the latency draws stay the seed's): a cell's mean then pools
@@ -30,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -132,6 +135,55 @@ def cell_ratios(rows: list[dict], learned: list[str]) -> dict[tuple, dict[str, f
     return out
 
 
+def hits_table(rows: list[dict], names: list[str]) -> str:
+    """What each named scheduler's flights collided with, per (world, speed): kinds with
+    their counts, commonest first."""
+    out = ["| world | V m/s | " + " | ".join(names) + " |", "|" + " --- |" * (2 + len(names))]
+    for d, v in sorted({(r["difficulty"], r["speed"]) for r in rows}):
+        cells = []
+        for n in names:
+            kinds = Counter(r["hit"] for r in rows if r["scheduler"] == n and r["hit"]
+                            and (r["difficulty"], r["speed"]) == (d, v))  # fmt: skip
+            cells.append(", ".join(f"{k} {c}" for k, c in kinds.most_common()) or "–")
+        out.append(f"| {d} | {v:g} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def phase_check(rows: list[dict], names: list[str]) -> str:
+    """For rows flown at several ``--phases``: per cell, how far apart the named
+    schedulers' means are (max / min - 1) on the first phase alone and on all phases; and
+    how often two of their flights half a cycle apart flew the same distance (within 0.5 m)."""
+    phases = sorted({float(r.get("phase", 0.0)) for r in rows})
+    mine = [r for r in rows if r["scheduler"] in names]
+    out = ["| world | V m/s | trace | spread, first phase | spread, all phases |",
+           "| --- | --- | --- | --- | --- |"]  # fmt: skip
+
+    def spread(sel: list[dict]) -> float:
+        means = [np.mean([r["distance_m"] for r in sel if r["scheduler"] == n]) for n in names
+                 if any(r["scheduler"] == n for r in sel)]  # fmt: skip
+        return max(means) / min(means) - 1.0
+
+    for cell in sorted({(r["difficulty"], r["speed"], r["trace"]) for r in mine}):
+        here = [r for r in mine if (r["difficulty"], r["speed"], r["trace"]) == cell]
+        first = [r for r in here if float(r.get("phase", 0.0)) == phases[0]]
+        out.append(f"| {cell[0]} | {cell[1]:g} | {cell[2]} | {100 * spread(first):.1f} % | "
+                   f"{100 * spread(here):.1f} % |")  # fmt: skip
+    by: dict[tuple, dict[float, float]] = {}
+    for r in mine:
+        key = (r["scheduler"], r["seed"], r["difficulty"], float(r["speed"]), r["trace"])
+        by.setdefault(key, {})[float(r.get("phase", 0.0))] = r["distance_m"]
+    pairs = [(a, round(a + 0.5, 9)) for a in phases if round(a + 0.5, 9) in phases]
+    same = total = 0
+    for flown in by.values():
+        for a, b in pairs:
+            if a in flown and b in flown:
+                total += 1
+                same += abs(flown[a] - flown[b]) < 0.5
+    out.append("")
+    out.append(f"Phases half a cycle apart that flew the same distance: {same} of {total} pairs.")
+    return "\n".join(out)
+
+
 def report(rows: list[dict], specs: list[str]) -> None:
     """Print the pooled table, the per-cell means, the ratios to the best fixed
     scheduler and the e2e latency per trace for ``specs`` (names or NAME=FILE)."""
@@ -181,6 +233,13 @@ def report(rows: list[dict], specs: list[str]) -> None:
         cells_ms = [[r["e2e_mean_ms"] for r in rows if r["scheduler"] == n and r["trace"] == t
                      and r["e2e_mean_ms"] is not None] for t in traces]  # fmt: skip
         print(f"| {n} | " + " | ".join(f"{np.mean(c):.0f}" if c else "–" for c in cells_ms) + " |")
+    print()
+    print("What the flights collided with:")
+    print(hits_table(rows, names))
+    if len({float(r.get("phase", 0.0)) for r in rows}) > 1:
+        print()
+        print("Per cell, how far apart these schedulers' means are (max / min - 1):")
+        print(phase_check(rows, names))
 
 
 def flights_table(rows: list[dict], specs: list[str], cell: tuple[int, str, float]) -> str:
